@@ -3,7 +3,8 @@
 Every control step, the subtask detector (the LSTM trained on Experiment A) classifies the window of the last
 0.5 s; its prediction goes into a voting buffer and the most frequent prediction of the last 100 steps (0.2 s) is
 the detected subtask. While the detected subtask is Driving, the motion estimator (the CNN for trajectory progress)
-estimates the progress from the window of Driving data since the detected onset. Controllers:
+estimates the progress from the window of Driving data since the detected onset (the start of the current detected
+Driving episode: a return to Idle or Tool-Attachment ends an episode, a flicker to Contact does not). Controllers:
 
 * **C1**: fixed b = 500 Ns/m (the models still run, for the online metrics);
 * **C2**: the detector alone adapts b: b_med in Idle and Tool-Attachment, b_low in Driving, b_high in Contact;
@@ -195,6 +196,12 @@ class OnlinePolicy(DampingPolicy):
         self._vote(self._raw)
         if self._voted == 2 and self._onset is None:
             self._onset = k
+        elif self._voted < 2 and self._onset is not None:
+            # Back to Idle or Tool-Attachment: that Driving was a false detection, so the next one starts afresh
+            # (a stale onset would feed the estimator the whole hold as "Driving" and adapt at once). A flicker to
+            # Contact and back keeps the onset: the movement goes on.
+            self._onset = None
+            self.t_adapt = None
         if self._voted != 2:
             self._estimate = math.nan
         self.phase_pred[k] = self._voted

@@ -47,6 +47,15 @@ def _pooled_f1(confusion: np.ndarray) -> float:
     return float(np.dot(f1, support) / support.sum()) if support.sum() else math.nan
 
 
+def _pooled_regression(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, float]:
+    """RMSE and R^2 over the concatenated (truth, estimate) pairs; NaN with fewer than three points."""
+    if not pairs:
+        return math.nan, math.nan
+    truth = np.concatenate([t for t, _ in pairs])
+    est = np.concatenate([e for _, e in pairs])
+    return (rmse(truth, est), r2(truth, est)) if len(truth) > 2 else (math.nan, math.nan)
+
+
 def online_section(run: Run, experiment: str, update_every_steps: int = 1, latency_steps: int = 0) -> dict:
     ok = run.ok_trials.copy()
     paper = PAPER.get(experiment, {})
@@ -63,15 +72,18 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     confusion = np.sum(np.stack([np.asarray(c).reshape(4, 4) for c in ok.online_confusion]), axis=0)
     accuracy = float(np.trace(confusion) / confusion.sum())
     f1 = _pooled_f1(confusion)
-    truth_all, est_all = [], []
+    # True and estimated trajectory progress on the Driving steps that have an estimate, per trial.
+    pairs: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for trial_id in ok.trial_id:
         s = run.signals(trial_id, columns=["phase", "lam", "progress_est"])
         sel = (s.phase.to_numpy() == 2) & np.isfinite(s.progress_est.to_numpy(dtype=float))
-        truth_all.append(s.lam.to_numpy(dtype=float)[sel])
-        est_all.append(s.progress_est.to_numpy(dtype=float)[sel])
-    truth, est = np.concatenate(truth_all), np.concatenate(est_all)
-    pooled_rmse, pooled_r2 = (rmse(truth, est), r2(truth, est)) if len(truth) > 2 else (math.nan, math.nan)
+        pairs[trial_id] = (s.lam.to_numpy(dtype=float)[sel], s.progress_est.to_numpy(dtype=float)[sel])
     c3 = ok[ok.controller == "C3"]
+    # The estimator drives the damping only under C3 (under C1 and C2 it runs in the shadow, on Driving as the
+    # detector sees it), so the headline figure, like the paper's, is over the C3 trials; all trials as well.
+    deployed = c3 if len(c3) else ok
+    pooled_rmse, pooled_r2 = _pooled_regression([pairs[t] for t in deployed.trial_id])
+    all_rmse, all_r2 = _pooled_regression(list(pairs.values()))
     adapted = float(c3.adapted_before_contact.mean()) if len(c3) else math.nan
     data.update(
         {
@@ -80,6 +92,9 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
             "confusion": confusion.tolist(),
             "rmse": pooled_rmse,
             "r2": pooled_r2,
+            "estimator_trials": "C3" if len(c3) else "all",
+            "rmse_all_controllers": all_rmse,
+            "r2_all_controllers": all_r2,
             "adapted_share": adapted,
             "paper": paper,
             "detector_us": float(ok.detector_us.mean()),
@@ -97,9 +112,10 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
         "|---|---|---|",
         f"| subtask accuracy (all steps, pooled) | {100 * accuracy:.2f} % | {_pct(paper.get('accuracy'))} |",
         f"| subtask weighted F1 | {f1:.4f} | {_num(paper.get('weighted_f1'))} |",
-        f"| estimator RMSE (trajectory progress, Driving steps with an estimate) | {pooled_rmse:.4f} | "
-        f"{_num(paper.get('rmse'))} |",
-        f"| estimator R^2 | {pooled_r2:.4f} | {_num(paper.get('r2'))} |",
+        f"| estimator RMSE (trajectory progress, Driving steps with an estimate, {data['estimator_trials']} "
+        f"trials) | {pooled_rmse:.4f} | {_num(paper.get('rmse'))} |",
+        f"| estimator R^2 ({data['estimator_trials']} trials) | {pooled_r2:.4f} | {_num(paper.get('r2'))} |",
+        f"| estimator RMSE, R^2 over the trials of every controller | {all_rmse:.4f}, {all_r2:.4f} | |",
         f"| share of true Driving with an estimate | {100 * data['estimator_coverage']:.1f} % | |",
         f"| C3 trials adapted before Contact | {_pct(adapted)} ({int(c3.adapted_before_contact.sum())} of "
         f"{len(c3)}) | {_pct(paper.get('adapted_share'))} |",
@@ -110,11 +126,14 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     by_controller = []
     for controller, g in ok.groupby("controller"):
         conf = np.sum(np.stack([np.asarray(c).reshape(4, 4) for c in g.online_confusion]), axis=0)
+        g_rmse, g_r2 = _pooled_regression([pairs[t] for t in g.trial_id])
         by_controller.append(
             {
                 "controller": controller,
                 "accuracy": float(np.trace(conf) / conf.sum()),
                 "weighted_f1": _pooled_f1(conf),
+                "estimator_rmse": g_rmse,
+                "estimator_r2": g_r2,
                 "estimator_r2_median": float(g.estimator_r2.median()),
                 "estimator_coverage": float(g.estimator_coverage.mean()),
             }
@@ -122,12 +141,13 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     data["by_controller"] = by_controller
     if len(by_controller) > 1:
         md += [
-            "| controller | subtask accuracy | weighted F1 | estimator R^2 (median per trial) | Driving with an "
-            "estimate |",
-            "|---|---|---|---|---|",
+            "| controller | subtask accuracy | weighted F1 | estimator RMSE | estimator R^2 | estimator R^2 (median "
+            "per trial) | Driving with an estimate |",
+            "|---|---|---|---|---|---|---|",
         ]
         md += [
             f"| {r['controller']} | {100 * r['accuracy']:.1f} % | {r['weighted_f1']:.3f} | "
+            f"{r['estimator_rmse']:.4f} | {r['estimator_r2']:.3f} | "
             f"{r['estimator_r2_median']:.3f} | {100 * r['estimator_coverage']:.1f} % |"
             for r in by_controller
         ]

@@ -205,7 +205,8 @@ def run_online(args, name: str, quick: bool) -> Path:
     update_summary(out, "online", section)
     print(
         f"Experiment {name}: online subtask accuracy {100 * section.get('accuracy', float('nan')):.1f} %, "
-        f"estimator R^2 {section.get('r2', float('nan')):.3f}; see {out / 'report.md'}"
+        f"estimator R^2 {section.get('r2', float('nan')):.3f} ({section.get('estimator_trials', 'all')} trials); "
+        f"see {out / 'report.md'}"
     )
     return out
 

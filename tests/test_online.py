@@ -91,6 +91,28 @@ def test_damping_laws(models_dir):
     assert c3.progress_est[1000] == pytest.approx(0.45)
 
 
+def test_a_false_driving_episode_does_not_carry_over(models_dir):
+    """Driving detected during Tool-Attachment, then Tool-Attachment again: the real Driving starts afresh."""
+
+    def false_start(k):
+        return 0 if k < 200 else 1 if k < 500 else 2 if k < 700 else 1 if k < 1000 else 2
+
+    levels = DampingLevels()
+    c3 = OnlinePolicy("C3", OnlineModels.load(models_dir))
+    _script(c3, false_start, lambda k: 0.8 if k < 700 else 0.1)
+    b = np.array(_run(c3, 2000))
+    assert b[650] == levels.high_ns_per_m  # adapted inside the false episode
+    assert b[900] == levels.med_ns_per_m
+    assert c3._onset == 1050  # voted Driving again at 1050, not the stale 550
+    assert b[1999] == levels.low_ns_per_m  # the false episode's adaptation is gone
+    assert math.isnan(c3.trial_info()["t_adapt"])
+    # A flicker to Contact and back keeps the episode's onset.
+    flicker = OnlinePolicy("C2", OnlineModels.load(models_dir))
+    _script(flicker, lambda k: 3 if 1000 <= k < 1100 else phases(k))
+    _run(flicker, 1400)
+    assert flicker._onset == 550
+
+
 def test_update_rate_and_latency(models_dir):
     models = OnlineModels.load(models_dir)
     slow = OnlinePolicy("C2", models, OnlineConfig(update_every_steps=10))
