@@ -719,11 +719,14 @@ def plot_confusion(ax: Axes, confusion: ArrayLike, title: str | None = None, col
         ax.figure.colorbar(im, ax=ax, label="share of the true subtask's samples [%]", shrink=0.85)
 
 
-def progress_pairs(run: Run) -> tuple[np.ndarray, np.ndarray]:
+def progress_pairs(run: Run, controllers: Sequence[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """True trajectory progress λ and the online estimate over every true-Driving sample with an estimate, pooled
-    over the completed trials (what :mod:`phri_sim.online_report` scores)."""
+    over the completed trials, or over those of ``controllers`` (:mod:`phri_sim.online_report` scores C3's)."""
     truth, est = [], []
-    for trial_id in run.ok_trials.trial_id:
+    ok = run.ok_trials
+    if controllers is not None:
+        ok = ok[ok.controller.isin(list(controllers))]
+    for trial_id in ok.trial_id:
         try:
             s = run.signals(trial_id, columns=["phase", "lam", "progress_est"])
         except DatasetError:
@@ -789,8 +792,13 @@ def plot_cm_regression_compare(runs: Mapping[str, Run]) -> Figure:
         acc = np.trace(cm) / cm.sum() if cm.sum() else math.nan
         title = f"{label}: subtask detection\naccuracy {acc:.3f}, weighted F1 {_pooled_weighted_f1(cm):.3f}"
         plot_confusion(axes[r, 0], cm, title=title)
-        truth, est = progress_pairs(run)
-        plot_progress_regression(axes[r, 1], truth, est, title=f"{label}: motion estimation\nover the true Driving")
+        # The estimator drives the damping only under C3: score it there, as the report does.
+        deployed = ["C3"] if (run.ok_trials.controller == "C3").any() else None
+        truth, est = progress_pairs(run, deployed)
+        where = "C3 trials" if deployed else "all trials"
+        plot_progress_regression(
+            axes[r, 1], truth, est, title=f"{label}: motion estimation\nover the true Driving, {where}"
+        )
     return fig
 
 
