@@ -80,7 +80,7 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
         pairs[trial_id] = (s.lam.to_numpy(dtype=float)[sel], s.progress_est.to_numpy(dtype=float)[sel])
     c3 = ok[ok.controller == "C3"]
     # The estimator drives the damping only under C3 (under C1 and C2 it runs in the shadow, on Driving as the
-    # detector sees it), so the headline figure, like the paper's, is over the C3 trials; all trials as well.
+    # detector sees it), so the headline figure is over the C3 trials, where the paper deploys it; all trials too.
     deployed = c3 if len(c3) else ok
     pooled_rmse, pooled_r2 = _pooled_regression([pairs[t] for t in deployed.trial_id])
     all_rmse, all_r2 = _pooled_regression(list(pairs.values()))
