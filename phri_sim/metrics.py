@@ -76,6 +76,7 @@ __all__ = [
     "total_effort",
     "transition_mask",
     "weighted_f1",
+    "weighted_f1_from_confusion",
 ]
 
 SUBTASK_NAMES: tuple[str, ...] = ("Idle", "Tool-Attachment", "Driving", "Contact")
@@ -232,6 +233,27 @@ def weighted_f1(y_true: ArrayLike, y_pred: ArrayLike) -> float:
     yt, yp = _labels(y_true, "y_true"), _labels(y_pred, "y_pred")
     _same_length(y_true=yt, y_pred=yp)
     return _weighted_f1(yt, yp)
+
+
+def weighted_f1_from_confusion(confusion: ArrayLike) -> float:
+    """:func:`weighted_f1` from confusion counts (rows: true label, columns: predicted), e.g. pooled over trials.
+
+    Args:
+        confusion: Square matrix of sample counts.
+
+    Returns:
+        Weighted F1 in [0, 1]; NaN when the matrix holds no sample.
+    """
+    cm = np.asarray(confusion, dtype=float)
+    support = cm.sum(axis=1)
+    if support.sum() == 0:
+        return math.nan
+    tp, predicted = np.diag(cm), cm.sum(axis=0)
+    precision = np.divide(tp, predicted, out=np.zeros_like(tp), where=predicted > 0)
+    recall = np.divide(tp, support, out=np.zeros_like(tp), where=support > 0)
+    denom = precision + recall
+    f1 = np.divide(2 * precision * recall, denom, out=np.zeros_like(tp), where=denom > 0)
+    return float(np.dot(f1, support) / support.sum())
 
 
 def _weighted_f1(y_true: np.ndarray, y_pred: np.ndarray) -> float:

@@ -9,10 +9,10 @@ import numpy as np
 import pandas as pd
 
 from phri_sim.data import Run
-from phri_sim.metrics import SUBTASK_NAMES, r2, rmse
+from phri_sim.metrics import SUBTASK_NAMES, r2, rmse, weighted_f1_from_confusion
 from phri_sim.stats import long_to_wide, median_iqr, pairwise_wilcoxon
 
-__all__ = ["PAPER", "online_section"]
+__all__ = ["PAPER", "online_section", "total_confusion", "trial_progress_pairs"]
 
 PAPER = {
     "B": {
@@ -36,15 +36,23 @@ METRICS = {
 }
 
 
-def _pooled_f1(confusion: np.ndarray) -> float:
-    support = confusion.sum(axis=1)
-    f1 = []
-    for c in range(len(confusion)):
-        tp = confusion[c, c]
-        precision = tp / confusion[:, c].sum() if confusion[:, c].sum() else 0.0
-        recall = tp / support[c] if support[c] else 0.0
-        f1.append(2 * precision * recall / (precision + recall) if precision + recall else 0.0)
-    return float(np.dot(f1, support) / support.sum()) if support.sum() else math.nan
+def total_confusion(trials: pd.DataFrame) -> np.ndarray:
+    """The 4 x 4 confusion counts (rows: true subtask, columns: detected) summed over the completed trials."""
+    ok = trials[trials.status == "ok"] if "status" in trials else trials
+    if "online_confusion" not in ok or ok.empty:
+        return np.zeros((4, 4), dtype=int)
+    mats = [np.asarray(c, dtype=np.int64).reshape(4, 4) for c in ok.online_confusion if c is not None]
+    return np.sum(mats, axis=0) if mats else np.zeros((4, 4), dtype=int)
+
+
+def trial_progress_pairs(run: Run, trial_id: str) -> tuple[np.ndarray, np.ndarray]:
+    """True trajectory progress and the online estimate on one trial's true-Driving steps that have an estimate
+    (the samples the estimator is scored on)."""
+    s = run.signals(trial_id, columns=["phase", "lam", "progress_est"])
+    est = s.progress_est.to_numpy(dtype=float)
+    lam = s.lam.to_numpy(dtype=float)
+    sel = (s.phase.to_numpy() == 2) & np.isfinite(est) & np.isfinite(lam)
+    return lam[sel], est[sel]
 
 
 def _pooled_regression(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, float]:
@@ -69,15 +77,10 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     if ok.empty:
         md.append("No trial completed.")
         return {"markdown": "\n".join(md), **data}
-    confusion = np.sum(np.stack([np.asarray(c).reshape(4, 4) for c in ok.online_confusion]), axis=0)
+    confusion = total_confusion(ok)
     accuracy = float(np.trace(confusion) / confusion.sum())
-    f1 = _pooled_f1(confusion)
-    # True and estimated trajectory progress on the Driving steps that have an estimate, per trial.
-    pairs: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for trial_id in ok.trial_id:
-        s = run.signals(trial_id, columns=["phase", "lam", "progress_est"])
-        sel = (s.phase.to_numpy() == 2) & np.isfinite(s.progress_est.to_numpy(dtype=float))
-        pairs[trial_id] = (s.lam.to_numpy(dtype=float)[sel], s.progress_est.to_numpy(dtype=float)[sel])
+    f1 = weighted_f1_from_confusion(confusion)
+    pairs = {trial_id: trial_progress_pairs(run, trial_id) for trial_id in ok.trial_id}
     c3 = ok[ok.controller == "C3"]
     # The estimator drives the damping only under C3 (under C1 and C2 it runs in the shadow, on Driving as the
     # detector sees it), so the headline figure is over the C3 trials, where the paper deploys it; all trials too.
@@ -125,13 +128,13 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     ]
     by_controller = []
     for controller, g in ok.groupby("controller"):
-        conf = np.sum(np.stack([np.asarray(c).reshape(4, 4) for c in g.online_confusion]), axis=0)
+        conf = total_confusion(g)
         g_rmse, g_r2 = _pooled_regression([pairs[t] for t in g.trial_id])
         by_controller.append(
             {
                 "controller": controller,
                 "accuracy": float(np.trace(conf) / conf.sum()),
-                "weighted_f1": _pooled_f1(conf),
+                "weighted_f1": weighted_f1_from_confusion(conf),
                 "estimator_rmse": g_rmse,
                 "estimator_r2": g_r2,
                 "estimator_r2_median": float(g.estimator_r2.median()),

@@ -47,7 +47,8 @@ from numpy.typing import ArrayLike
 from phri_sim.data import Run
 from phri_sim.driving_stats import TARGETS
 from phri_sim.errors import ConfigError, DatasetError
-from phri_sim.metrics import SUBTASK_NAMES, oscillation_spectrogram, r2, rmse
+from phri_sim.metrics import SUBTASK_NAMES, oscillation_spectrogram, r2, rmse, weighted_f1_from_confusion
+from phri_sim.online_report import total_confusion, trial_progress_pairs
 from phri_sim.stats import PAIRWISE_COLUMNS, long_to_wide, pairwise_wilcoxon
 
 __all__ = [
@@ -667,29 +668,6 @@ def _clip_low(ax: Axes, values: ArrayLike, floor: float) -> None:
 # Experiments B and C
 
 
-def total_confusion(trials: pd.DataFrame) -> np.ndarray:
-    """The 4 x 4 confusion counts (rows: true subtask, columns: detected) summed over the completed trials."""
-    ok = trials[trials.status == "ok"] if "status" in trials else trials
-    if "online_confusion" not in ok or ok.empty:
-        return np.zeros((4, 4), dtype=int)
-    mats = [np.asarray(c, dtype=np.int64).reshape(4, 4) for c in ok.online_confusion if c is not None]
-    return np.sum(mats, axis=0) if mats else np.zeros((4, 4), dtype=int)
-
-
-def _pooled_weighted_f1(confusion: np.ndarray) -> float:
-    """Support-weighted F1 of pooled confusion counts (what the run's report calls the weighted F1)."""
-    cm = np.asarray(confusion, dtype=float)
-    support = cm.sum(axis=1)
-    if support.sum() == 0:
-        return math.nan
-    tp, predicted = np.diag(cm), cm.sum(axis=0)
-    precision = np.divide(tp, predicted, out=np.zeros_like(tp), where=predicted > 0)
-    recall = np.divide(tp, support, out=np.zeros_like(tp), where=support > 0)
-    denom = precision + recall
-    f1 = np.divide(2 * precision * recall, denom, out=np.zeros_like(tp), where=denom > 0)
-    return float(np.dot(f1, support) / support.sum())
-
-
 def plot_confusion(ax: Axes, confusion: ArrayLike, title: str | None = None, colorbar: bool = True) -> None:
     """Row-normalized confusion matrix [% of each true subtask's samples], with the shares written in the cells."""
     cm = np.asarray(confusion, dtype=float)
@@ -728,14 +706,11 @@ def progress_pairs(run: Run, controllers: Sequence[str] | None = None) -> tuple[
         ok = ok[ok.controller.isin(list(controllers))]
     for trial_id in ok.trial_id:
         try:
-            s = run.signals(trial_id, columns=["phase", "lam", "progress_est"])
+            lam, e = trial_progress_pairs(run, trial_id)
         except DatasetError:
             continue
-        e = s.progress_est.to_numpy(float)
-        lam = s.lam.to_numpy(float)
-        sel = (s.phase.to_numpy() == 2) & np.isfinite(e) & np.isfinite(lam)
-        truth.append(lam[sel])
-        est.append(e[sel])
+        truth.append(lam)
+        est.append(e)
     if not truth:
         return np.empty(0), np.empty(0)
     return np.concatenate(truth), np.concatenate(est)
@@ -790,7 +765,7 @@ def plot_cm_regression_compare(runs: Mapping[str, Run]) -> Figure:
     for r, (label, run) in enumerate(runs.items()):
         cm = total_confusion(run.trials)
         acc = np.trace(cm) / cm.sum() if cm.sum() else math.nan
-        title = f"{label}: subtask detection\naccuracy {acc:.3f}, weighted F1 {_pooled_weighted_f1(cm):.3f}"
+        title = f"{label}: subtask detection\naccuracy {acc:.3f}, weighted F1 {weighted_f1_from_confusion(cm):.3f}"
         plot_confusion(axes[r, 0], cm, title=title)
         # The estimator drives the damping only under C3: score it there, as the report does.
         deployed = ["C3"] if (run.ok_trials.controller == "C3").any() else None

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from sklearn.metrics import accuracy_score, f1_score, mean_squared_error, r2_score
+from sklearn.metrics import accuracy_score, confusion_matrix, f1_score, mean_squared_error, r2_score
 
 from phri_sim.errors import ConfigError
 from phri_sim.metrics import (
@@ -32,6 +32,7 @@ from phri_sim.metrics import (
     total_effort,
     transition_mask,
     weighted_f1,
+    weighted_f1_from_confusion,
 )
 
 FS = 500.0
@@ -52,6 +53,9 @@ def test_accuracy_and_f1_match_sklearn(rng):
         assert accuracy(y_true, y_pred) == pytest.approx(accuracy_score(y_true, y_pred), abs=1e-15)
         expected = f1_score(y_true, y_pred, labels=[0, 1, 2, 3], average="weighted", zero_division=0)
         assert weighted_f1(y_true, y_pred) == pytest.approx(expected, abs=1e-15)
+        counts = confusion_matrix(y_true, y_pred, labels=[0, 1, 2, 3])
+        assert weighted_f1_from_confusion(counts) == pytest.approx(expected, abs=1e-12)
+    assert math.isnan(weighted_f1_from_confusion(np.zeros((4, 4))))
 
 
 def test_weighted_f1_hand_case():
