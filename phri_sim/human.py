@@ -19,7 +19,9 @@ What it does, in order (see ``operators/README.md`` for the numbers and why):
   The hand is an impedance (stiffness, damping) around the plan plus a feed-forward force from the subject's internal
   model of the robot, ``m_hat a* + b_hat v*``; ``b_hat`` adapts within a fraction of a second to the damping the
   subject feels (from its own force and the tool's motion). Forces saturate; when the tool lags far behind, the
-  subject re-plans from where it is, more slowly. Late in the movement, vision corrects the lateral error.
+  subject re-plans from where it is, more slowly. When the robot turns noticeably heavier during the movement
+  (C3's adaptation), the subject slows its progress along the plan by the law that sets planned durations.
+  Late in the movement, vision corrects the lateral error.
 * **Contact.** After a perception delay the subject pushes: the intended depth grows at a steady speed to a bit
   beyond 4 mm, with a feed-forward force from an internal model of the workpiece's stiffness that adapts to what it
   feels. Pressing outside the circle (no progress bar, whether the touch landed outside or the tip slid out) is
@@ -151,6 +153,7 @@ class _Plan:
     acc: np.ndarray
     nominal_end_s: float  # when the plan reaches the surface if followed
     vision_from_s: float  # when vision starts correcting the lateral error
+    damping_ref_ns_per_m: float = 100.0  # the robot damping the plan's timing was made for
 
 
 # Per-step force law ------------------------------------------------------------------------------------------------
@@ -321,6 +324,7 @@ class VirtualSubject:
         self._left_surface = True
         self._aligning = False
         self._plan_clock = 0.0
+        self._b_slow = context.expected_driving_damping_ns_per_m
         self._bar_seen_s = -math.inf
 
     # -- random draws ---------------------------------------------------------------------------------------------
@@ -361,7 +365,15 @@ class VirtualSubject:
         slowdown = (self._hs[_S_BHAT] / 100.0) ** p.damping_slowdown_exponent
         return max(1.0, mean * slowdown * math.exp(self.rng.normal(0.0, p.duration_cv)))
 
-    def _make_plan(self, t0: float, start: np.ndarray, duration: float, corrections: int, aim: np.ndarray) -> _Plan:
+    def _make_plan(
+        self,
+        t0: float,
+        start: np.ndarray,
+        duration: float,
+        corrections: int,
+        aim: np.ndarray,
+        damping_ref_ns_per_m: float = 100.0,
+    ) -> _Plan:
         """A reach from ``start`` at ``t0`` that reaches ``aim`` on the surface after ``duration``, still moving.
 
         Two components run in parallel: the primary movement (skewed minimum-jerk-like profile, bowed sideways,
@@ -369,7 +381,9 @@ class VirtualSubject:
         aim, and a slow approach along the surface normal that blends in part-way and carries on into the surface.
         """
         p, rng, n_hat = self.params, self.rng, self._normal
-        approach_speed = self.params.approach_speed_mps(self.task.iod) * math.exp(rng.normal(0.0, 0.15))
+        # The final approach slows with the damping the plan is made for, as the whole movement does.
+        slowdown = (max(damping_ref_ns_per_m, 1.0) / 100.0) ** p.damping_slowdown_exponent
+        approach_speed = p.approach_speed_mps(self.task.iod) * math.exp(rng.normal(0.0, 0.15)) / slowdown
         t_app = t0 + duration * float(np.clip(rng.normal(p.approach_start_fraction, 0.05), 0.1, 0.9))
         ramp = min(0.6, 0.3 * (t0 + duration - t_app))
         approach_dist = approach_speed * (0.5 * ramp + (t0 + duration - t_app - ramp))
@@ -411,20 +425,21 @@ class VirtualSubject:
         pos += np.outer(approach_speed * _ramp_integral(t, t_app, ramp), n_hat)
         vel = np.gradient(pos, self.dt, axis=0)
         acc = np.gradient(vel, self.dt, axis=0)
-        return _Plan(t0, pos, vel, acc, t0 + duration, t0 + 0.6 * duration)
+        return _Plan(t0, pos, vel, acc, t0 + duration, t0 + 0.6 * duration, damping_ref_ns_per_m)
 
     def _start_driving(self, t: float, p_now: np.ndarray) -> None:
         distance = float(np.linalg.norm(self._aim - p_now))
         duration = self._planned_duration(distance)
         mean_corr = self.params.corrections_base + self.params.corrections_per_bit * (self.task.iod - 3.0)
         corrections = int(min(self.rng.poisson(max(mean_corr, 0.0)), 4))
-        self._plan = self._make_plan(t, p_now, duration, corrections, self._aim)
+        self._plan = self._make_plan(t, p_now, duration, corrections, self._aim, self._hs[_S_BHAT])
         self._plan_clock = 0.0
+        self._b_slow = float(self._hs[_S_BHAT])
         self.t_move = t
         self.mode = Mode.DRIVING
 
     def _replan(self, t: float, p_now: np.ndarray, aim: np.ndarray, duration: float) -> None:
-        self._plan = self._make_plan(t, p_now, duration, 0, aim)
+        self._plan = self._make_plan(t, p_now, duration, 0, aim, self._hs[_S_BHAT])
         self._plan_clock = 0.0
         self._hs[_S_OX : _S_OX + 3] = 0.0
         self._last_replan_s = t
@@ -493,9 +508,16 @@ class VirtualSubject:
                 self._aligning = misalignment > 0.6 * par.alignment_tolerance * self._radius
             elif 0.0 < gap < par.alignment_distance_m and misalignment > par.alignment_tolerance * self._radius:
                 self._aligning = True
-            self._plan_clock += self.dt * (0.1 if self._aligning else 1.0)
+            # Heavier than the plan assumed (the damping rose after planning, as when C3 adapts): the subject does
+            # not push on at the planned pace but slows down by the same law that sets the planned duration.
+            # Only a lasting rise beyond the just-noticeable difference counts: the estimate is smoothed over
+            # heaviness_tau_s (the estimate overshoots briefly while accelerating) and compared with (1 + JND) b_ref.
+            self._b_slow += self.dt / par.heaviness_tau_s * (self._hs[_S_BHAT] - self._b_slow)
+            b_noticed = (1.0 + par.damping_jnd) * plan.damping_ref_ns_per_m
+            rate = min(1.0, (b_noticed / max(self._b_slow, 1.0)) ** par.damping_slowdown_exponent)
+            self._plan_clock += self.dt * (0.1 if self._aligning else rate)
             i = min(round(self._plan_clock / self.dt), plan.pos.shape[0] - 1)
-            target_p, target_v, target_a = plan.pos[i], plan.vel[i], plan.acc[i]
+            target_p, target_v, target_a = plan.pos[i], plan.vel[i] * rate, plan.acc[i] * rate * rate
             if self._aligning:
                 along = self._normal * float(target_p @ self._normal)
                 target_p = along + self._lateral(self._aim) - self._hs[_S_OX : _S_OX + 3]

@@ -166,7 +166,10 @@ def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
     run_json = out / "run.json"
     if run_json.exists():
         if options.overwrite:
-            for name in ("signals", "trials.parquet", "summary.json", "report.md", "run.json"):
+            # Everything derived from the old data goes too: stale cross-validation results or models beside new
+            # trials would be read as this run's.
+            stale = ("signals", "trials.parquet", "summary.json", "report.md", "cv_results.parquet", "models")
+            for name in (*stale, "run.json"):
                 target = out / name
                 if target.is_dir():
                     shutil.rmtree(target)

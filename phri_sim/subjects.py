@@ -71,7 +71,12 @@ class SubjectParams:
         feedforward_gain: How much of the internal model's force the subject applies (1: all of it).
         mass_estimate_kg: The subject's estimate of the robot's (admittance) mass.
         damping_adapt_s: Time constant with which the estimate of the robot's damping follows what is felt.
-        damping_slowdown_exponent: Planned duration scales with (expected damping / 100 Ns/m) to this power.
+        damping_slowdown_exponent: Planned duration scales with (expected damping / 100 Ns/m) to this power, and the
+            final approach speed with its inverse; when the damping felt rises above the one the plan was made for
+            (as when C3 adapts), the subject slows its progress along the plan by the same law.
+        damping_jnd: The rise of the felt damping over the plan's that the subject notices (a Weber fraction; about
+            0.34 for viscosity, Jones and Hunter 1993).
+        heaviness_tau_s: Time over which the subject integrates the felt damping before it slows down.
         max_force_n: Largest force the subject applies.
         muscle_tau_s: Time constant of the neuromuscular activation: forces follow the motor command with this lag.
         replan_lag_m: The subject re-plans when the tool lags this far behind the plan.
@@ -127,6 +132,8 @@ class SubjectParams:
     mass_estimate_kg: float = 45.0
     damping_adapt_s: float = 0.35
     damping_slowdown_exponent: float = 0.25
+    damping_jnd: float = 0.34
+    heaviness_tau_s: float = 0.5
     max_force_n: float = 45.0
     muscle_tau_s: float = 0.05
     replan_lag_m: float = 0.03
@@ -201,6 +208,8 @@ _RANGES: dict[str, tuple[float, float]] = {
     "mass_estimate_kg": (0.0, 200.0),
     "damping_adapt_s": (0.05, 3.0),
     "damping_slowdown_exponent": (0.0, 1.0),
+    "damping_jnd": (0.0, 2.0),
+    "heaviness_tau_s": (0.01, 5.0),
     "max_force_n": (10.0, 150.0),
     "muscle_tau_s": (0.005, 0.3),
     "replan_lag_m": (0.005, 0.2),

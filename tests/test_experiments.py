@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from phri_sim.errors import ConfigError
@@ -89,6 +90,14 @@ def test_subject_files_load_and_population_samples(rng):
     assert isinstance(new, SubjectParams)
     assert new.name == "S99"
     assert new != population.sample(rng, "S99")
+
+
+def test_b_and_c_subjects_are_the_population_draws_the_docs_name():
+    # operators/README.md: S6-S8 come from `python -m phri_sim.subjects sample --seed 2026 --names S6,S7,S8`.
+    subjects, population = load_subjects(), load_population()
+    rng = np.random.default_rng(2026)
+    for name in ("S6", "S7", "S8"):
+        assert population.sample(rng, name) == subjects[name]
 
 
 def test_bad_subject_parameters(tmp_path):

@@ -157,6 +157,17 @@ def test_existing_run_is_not_overwritten(reference):
     assert _files(reference) == before
 
 
+def test_overwrite_removes_what_the_old_data_produced(definition, reference, tmp_path):
+    out = tmp_path / "again"
+    assert main([str(definition), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    (out / "models").mkdir()
+    (out / "models" / "detector.pt").write_bytes(b"old")
+    (out / "cv_results.parquet").write_bytes(b"old")
+    assert main([str(definition), "--out", str(out), "--workers", "1", "--no-progress", "--overwrite"]) == 0
+    assert not (out / "models").exists() and not (out / "cv_results.parquet").exists()
+    assert _files(out) == _files(reference)
+
+
 def test_ray_backend_gives_identical_files(definition, reference, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "ray"

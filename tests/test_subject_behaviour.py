@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -9,7 +13,7 @@ import pytest
 from phri_sim.driving_stats import driving_trial_stats
 from phri_sim.experiments import load_experiment
 from phri_sim.parallel import imap_unordered
-from phri_sim.policies import FixedDamping
+from phri_sim.policies import FixedDamping, RuleBasedDetector
 from phri_sim.subjects import load_subjects
 from phri_sim.trial import run_trial
 
@@ -55,3 +59,37 @@ def test_higher_damping_more_force_slower_more_effort():
     assert by.loc[500.0, "fh_avg_n"] > by.loc[100.0, "fh_avg_n"]
     assert by.loc[500.0, "v_avg_mps"] < by.loc[100.0, "v_avg_mps"]
     assert by.loc[500.0, "effort_j"] > by.loc[100.0, "effort_j"]
+
+
+@dataclass
+class _HeavierLateInDriving(RuleBasedDetector):
+    """Experiment A's rule, except that the damping rises to b_high ``after_s`` into Driving (as C3 adapts)."""
+
+    after_s: float = 1.0
+    _t_driving: float = field(default=math.inf, init=False)
+
+    def update(self, t: float, row: np.ndarray, cues) -> float:
+        b = super().update(t, row, cues)
+        if self.phase == 2:
+            self._t_driving = min(self._t_driving, t)
+            if t - self._t_driving >= self.after_s:
+                return self._levels.high_ns_per_m
+        return b
+
+
+def test_a_damping_rise_during_driving_slows_the_approach():
+    # The subject plans for b_low; when the robot turns noticeably heavier mid-movement it slows down along its plan
+    # (the law that sets planned durations) instead of pushing on at the planned pace, which is what the same
+    # subject does with that law switched off (damping_slowdown_exponent = 0).
+    specs = [s for s in load_experiment("A").trials(3) if s.subject == "S2" and s.iod == 3.0 and s.lp_cm == 24.0][:6]
+    subject = SUBJECTS["S2"]
+    pushes_on = dataclasses.replace(subject, damping_slowdown_exponent=0.0)
+    speeds: dict[str, list[float]] = {"slows": [], "pushes_on": []}
+    for spec in specs:
+        for key, params in (("slows", subject), ("pushes_on", pushes_on)):
+            r = run_trial(spec, params, _HeavierLateInDriving())
+            assert r.status == "ok", r.error
+            stats, _ = driving_trial_stats(r.signals, r.summary["t_d"], r.summary["t_c"])
+            speeds[key].append(stats["contact_speed_mps"])
+    # Once noticed, the plan runs at ((1 + JND) b_low / b_high)^(1/4) ~ 0.72 of its pace; scatter between trials.
+    assert np.median(speeds["slows"]) < 0.85 * np.median(speeds["pushes_on"]), speeds
