@@ -362,7 +362,7 @@ class VirtualSubject:
     def _planned_duration(self, distance_m: float) -> float:
         p = self.params
         mean = p.planned_duration_s(self.task.iod, distance_m)
-        slowdown = (self._hs[_S_BHAT] / 100.0) ** p.damping_slowdown_exponent
+        slowdown = p.damping_slowdown(self._hs[_S_BHAT])
         return max(1.0, mean * slowdown * math.exp(self.rng.normal(0.0, p.duration_cv)))
 
     def _make_plan(
@@ -382,7 +382,7 @@ class VirtualSubject:
         """
         p, rng, n_hat = self.params, self.rng, self._normal
         # The final approach slows with the damping the plan is made for, as the whole movement does.
-        slowdown = (max(damping_ref_ns_per_m, 1.0) / 100.0) ** p.damping_slowdown_exponent
+        slowdown = p.damping_slowdown(damping_ref_ns_per_m)
         approach_speed = p.approach_speed_mps(self.task.iod) * math.exp(rng.normal(0.0, 0.15)) / slowdown
         t_app = t0 + duration * float(np.clip(rng.normal(p.approach_start_fraction, 0.05), 0.1, 0.9))
         ramp = min(0.6, 0.3 * (t0 + duration - t_app))

@@ -165,6 +165,10 @@ class SubjectParams:
         s = min(max((iod - 3.0) / 2.0, 0.0), 1.0)
         return self.approach_speed_large_mps + s * (self.approach_speed_small_mps - self.approach_speed_large_mps)
 
+    def damping_slowdown(self, damping_ns_per_m: float) -> float:
+        """How much slower than at 100 Ns/m the subject plans to move under ``damping_ns_per_m`` [Ns/m] (>= 1 above)."""
+        return (max(damping_ns_per_m, 1.0) / 100.0) ** self.damping_slowdown_exponent
+
     def planned_duration_s(self, iod: float, distance_m: float) -> float:
         """Mean planned Driving duration for a target of ``iod`` at straight distance ``distance_m``."""
         return self.duration_base_s + self.duration_per_bit_s * (iod - 3.0) + self.duration_per_m_s * (distance_m - 0.2)
