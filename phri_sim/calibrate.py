@@ -85,12 +85,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     parser.add_argument("--workers", type=int, default=None, help=f"processes (default {default_workers()})")
     parser.add_argument("--subjects", type=str, default=None, help="comma-separated subset (default: A's five)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs, CI)")
     args = parser.parse_args(argv)
     if args.reps < 1 or (args.workers is not None and args.workers < 1):
         parser.error("--reps and --workers must be at least 1")
     try:
         targets, per, counts = calibrate(
-            "A", args.reps, args.seed, args.workers, args.subjects.split(",") if args.subjects else None
+            "A",
+            args.reps,
+            args.seed,
+            args.workers,
+            args.subjects.split(",") if args.subjects else None,
+            progress=not args.no_progress,
         )
     except PhriSimError as exc:
         print(f"error: {exc}", file=sys.stderr)
