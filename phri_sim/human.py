@@ -514,7 +514,9 @@ class VirtualSubject:
             # heaviness_tau_s (the estimate overshoots briefly while accelerating) and compared with (1 + JND) b_ref.
             self._b_slow += self.dt / par.heaviness_tau_s * (self._hs[_S_BHAT] - self._b_slow)
             b_noticed = (1.0 + par.damping_jnd) * plan.damping_ref_ns_per_m
-            rate = min(1.0, (b_noticed / max(self._b_slow, 1.0)) ** par.damping_slowdown_exponent)
+            # The pace is the inverse slowdown of the felt damping against that threshold, written the other way
+            # round: slowdown(b_noticed, relative to b_felt).
+            rate = min(1.0, par.damping_slowdown(b_noticed, reference_ns_per_m=self._b_slow))
             self._plan_clock += self.dt * (0.1 if self._aligning else rate)
             i = min(round(self._plan_clock / self.dt), plan.pos.shape[0] - 1)
             target_p, target_v, target_a = plan.pos[i], plan.vel[i] * rate, plan.acc[i] * rate * rate

@@ -165,9 +165,13 @@ class SubjectParams:
         s = min(max((iod - 3.0) / 2.0, 0.0), 1.0)
         return self.approach_speed_large_mps + s * (self.approach_speed_small_mps - self.approach_speed_large_mps)
 
-    def damping_slowdown(self, damping_ns_per_m: float) -> float:
-        """How much slower than at 100 Ns/m the subject plans to move under ``damping_ns_per_m`` [Ns/m] (>= 1 above)."""
-        return (max(damping_ns_per_m, 1.0) / 100.0) ** self.damping_slowdown_exponent
+    def damping_slowdown(self, damping_ns_per_m: float, reference_ns_per_m: float = 100.0) -> float:
+        """How much slower the subject moves under ``damping_ns_per_m`` than under ``reference_ns_per_m`` [Ns/m].
+
+        Above 1 when the damping is higher than the reference. One law for the planned duration, the final approach
+        speed and the pace along a plan once the robot turns heavier than planned.
+        """
+        return (max(damping_ns_per_m, 1.0) / max(reference_ns_per_m, 1.0)) ** self.damping_slowdown_exponent
 
     def planned_duration_s(self, iod: float, distance_m: float) -> float:
         """Mean planned Driving duration for a target of ``iod`` at straight distance ``distance_m``."""
