@@ -12,6 +12,7 @@ The flat API below covers the common uses; the submodules hold the rest. Command
 from phri_sim._version import __version__
 from phri_sim.admittance import DampingLevels, DampingSchedule, zoh_coefficients
 from phri_sim.data import Run, load_run
+from phri_sim.drilling import SpindleConfig
 from phri_sim.errors import ConfigError, DatasetError, ModelFileError, PhriSimError
 from phri_sim.experiments import ExperimentDef, TrialSpec, load_experiment, target_diameter_m
 from phri_sim.ik import IKConfig
@@ -46,6 +47,7 @@ __all__ = [
     "SceneConditions",
     "SensorConfig",
     "Simulation",
+    "SpindleConfig",
     "StopReason",
     "SubjectParams",
     "Testbed",

@@ -21,12 +21,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from phri_sim.errors import ConfigError
 
-__all__ = ["Spindle", "SpindleConfig"]
+__all__ = ["SPINDLE_SWITCH_ON", "Spindle", "SpindleConfig"]
+
+SPINDLE_SWITCH_ON = ("start", "grab", "go")
+"""When the drill's motor is switched on: at the start of the trial (it runs through Idle), at the GRAB THE HANDLE
+cue, or at the GO cue (before Driving). The paper does not say; ``start`` is the default."""
 
 
 @dataclass(frozen=True)
@@ -39,14 +44,21 @@ class SpindleConfig:
             off-centre, 5e-6 kg m, about 0.3 N at 2400 rpm.
         lip_fraction: Amplitude of the two-lip thrust fluctuation as a share of the thrust.
         noise_fraction: Standard deviation of the broadband cutting noise as a share of the thrust.
+        switch_on: When the motor starts, one of :data:`SPINDLE_SWITCH_ON`. Until then the spindle puts no force
+            on the tool sensor. The paper does not say when its DC drill ran; a drill left running through the
+            whole trial (``start``) is the simplest protocol and the default. The motor reaches its speed at once
+            (no spin-up).
     """
 
     speed_rpm: float = 2400.0
     unbalance_kg_m: float = 5e-6
     lip_fraction: float = 0.15
     noise_fraction: float = 0.05
+    switch_on: Literal["start", "grab", "go"] = "start"
 
     def __post_init__(self) -> None:
+        if self.switch_on not in SPINDLE_SWITCH_ON:
+            raise ConfigError(f"spindle switch_on={self.switch_on!r} must be one of {SPINDLE_SWITCH_ON}")
         if not (100.0 <= self.speed_rpm <= 30000.0):
             raise ConfigError("speed_rpm must be in [100, 30000]")
         if not (
@@ -81,8 +93,9 @@ class Spindle:
         """Thrust of the cut [N]: T0 + c_f v_feed while the bit cuts, else 0."""
         return self.t0 + self.cf * feed_mps if touching and feed_mps > 1e-6 else 0.0
 
-    def update(self, t: float, axis: np.ndarray, feed_mps: float, touching: bool) -> np.ndarray:
-        """The force [N] (world frame) on the motor at time ``t``, with the bit along the unit vector ``axis``."""
+    def update(self, t: float, axis: np.ndarray, feed_mps: float, touching: bool, running: bool = True) -> np.ndarray:
+        """The force [N] (world frame) on the motor at time ``t``, with the bit along the unit vector ``axis``;
+        zero while the motor is not ``running``."""
         e1 = np.cross(axis, [0.0, 0.0, 1.0])
         if np.linalg.norm(e1) < 1e-6:
             e1 = np.cross(axis, [0.0, 1.0, 0.0])
@@ -94,4 +107,8 @@ class Spindle:
             self.config.lip_fraction * math.sin(2.0 * angle) + self.config.noise_fraction * self.rng.normal()
         )
         self.force[:] = self.unbalance_n * (math.cos(angle) * e1 + math.sin(angle) * e2) - axial * axis
+        if not running:
+            # Drawn all the same, so that switching the motor on later leaves every other random draw in place
+            # (the variants of a trial share their sensor noise).
+            self.force[:] = 0.0
         return self.force

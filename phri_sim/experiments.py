@@ -2,7 +2,9 @@
 
 Each experiment is a TOML file in ``experiments/``: the workpiece, the perpendicular distances L_p, the side of the
 square whose corners hold the targets, the indices of difficulty, the repetitions, the subjects and the
-controllers; a ``[quick]`` table overrides some of them for a small representative run. Target diameters follow the
+controllers; a ``[quick]`` table overrides some of them for a small representative run, and on the drilling board
+an optional ``[spindle]`` table sets the drill's :class:`~phri_sim.drilling.SpindleConfig` (e.g.
+``switch_on = "go"``). Target diameters follow the
 paper's eq. (9), W = L_p / (2^IoD - 1) (Table II). Every trial gets a seed derived from the run's seed and the
 trial's identity only, so results do not depend on how many workers run them or in which order.
 """
@@ -13,9 +15,10 @@ import hashlib
 import itertools
 import math
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
+from phri_sim.drilling import SpindleConfig
 from phri_sim.errors import ConfigError
 from phri_sim.paths import experiments_dir
 from phri_sim.scene import SceneConditions
@@ -49,6 +52,7 @@ _KEYS = {
     "subjects",
     "controllers",
     "quick",
+    "spindle",
 }
 _QUICK_KEYS = {"lp_cm", "corners", "iod", "repetitions", "subjects", "controllers"}
 
@@ -90,6 +94,8 @@ class TrialSpec:
     workpiece: str
     square_cm: float
     seed: int = 0
+    spindle: SpindleConfig = field(default_factory=SpindleConfig)
+    """The drill's spindle (used on the drilling board only)."""
 
     @property
     def trial_id(self) -> str:
@@ -142,11 +148,14 @@ class ExperimentDef:
     subjects: tuple[str, ...]
     controllers: tuple[str, ...]
     quick_overrides: dict
+    spindle: SpindleConfig = field(default_factory=SpindleConfig)
 
     def __post_init__(self) -> None:
         where = f"experiment {self.name!r}"
         if self.workpiece not in ("spring", "drill"):
             raise ConfigError(f"{where}: workpiece must be 'spring' or 'drill', not {self.workpiece!r}")
+        if self.workpiece != "drill" and self.spindle != SpindleConfig():
+            raise ConfigError(f"{where}: a [spindle] table needs workpiece = 'drill'")
         for lp in self.lp_cm:
             if not (isinstance(lp, int | float) and 5.0 <= lp <= 30.0):
                 raise ConfigError(f"{where}: L_p = {lp!r} cm is outside [5, 30] cm")
@@ -192,6 +201,7 @@ class ExperimentDef:
                 controller,
                 self.workpiece,
                 float(self.square_cm),
+                spindle=self.spindle,
             )
             specs.append(replace(spec, seed=trial_seed(run_seed, spec.trial_id)))
         return specs
@@ -201,6 +211,26 @@ def _as_tuple(value, key: str, source: Path) -> tuple:
     if not isinstance(value, list) or not value:
         raise ConfigError(f"{source}: {key!r} must be a non-empty list")
     return tuple(value)
+
+
+def _spindle(table, source: Path) -> SpindleConfig:
+    """A :class:`SpindleConfig` from an experiment's ``[spindle]`` table (absent: the defaults)."""
+    if table is None:
+        return SpindleConfig()
+    if not isinstance(table, dict):
+        raise ConfigError(f"{source}: 'spindle' must be a table")
+    known = {f.name: f for f in fields(SpindleConfig)}
+    unknown = set(table) - set(known)
+    if unknown:
+        raise ConfigError(f"{source}: unknown [spindle] keys: {', '.join(sorted(unknown))}; known: {', '.join(known)}")
+    for key, value in table.items():
+        want_text = key == "switch_on"
+        if isinstance(value, bool) or not isinstance(value, str if want_text else int | float):
+            raise ConfigError(f"{source}: spindle.{key} must be {'a string' if want_text else 'a number'}")
+    try:
+        return SpindleConfig(**{k: v if k == "switch_on" else float(v) for k, v in table.items()})
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
 
 
 def load_experiment(name_or_path: str | Path) -> ExperimentDef:
@@ -219,7 +249,7 @@ def load_experiment(name_or_path: str | Path) -> ExperimentDef:
     unknown = set(doc) - _KEYS
     if unknown:
         raise ConfigError(f"{path}: unknown keys: {', '.join(sorted(unknown))}")
-    missing = _KEYS - {"quick", "description"} - set(doc)
+    missing = _KEYS - {"quick", "description", "spindle"} - set(doc)
     if missing:
         raise ConfigError(f"{path}: missing keys: {', '.join(sorted(missing))}")
     quick = doc.get("quick", {})
@@ -241,4 +271,5 @@ def load_experiment(name_or_path: str | Path) -> ExperimentDef:
         subjects=_as_tuple(doc["subjects"], "subjects", path),
         controllers=_as_tuple(doc["controllers"], "controllers", path),
         quick_overrides=dict(quick),
+        spindle=_spindle(doc.get("spindle"), path),
     )

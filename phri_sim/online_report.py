@@ -12,7 +12,7 @@ from phri_sim.data import Run
 from phri_sim.metrics import SUBTASK_NAMES, r2, rmse, weighted_f1_from_confusion
 from phri_sim.stats import long_to_wide, median_iqr, pairwise_wilcoxon
 
-__all__ = ["PAPER", "online_section", "total_confusion", "trial_progress_pairs"]
+__all__ = ["PAPER", "online_section", "split_progress_pairs", "total_confusion", "trial_progress_pairs"]
 
 PAPER = {
     "B": {
@@ -45,14 +45,30 @@ def total_confusion(trials: pd.DataFrame) -> np.ndarray:
     return np.sum(mats, axis=0) if mats else np.zeros((4, 4), dtype=int)
 
 
-def trial_progress_pairs(run: Run, trial_id: str) -> tuple[np.ndarray, np.ndarray]:
-    """True trajectory progress and the online estimate on one trial's true-Driving steps that have an estimate
-    (the samples the estimator is scored on)."""
-    s = run.signals(trial_id, columns=["phase", "lam", "progress_est"])
+def _scored_steps(run: Run, trial_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times, true trajectory progress and online estimates of a trial's true-Driving steps with an estimate."""
+    s = run.signals(trial_id, columns=["t", "phase", "lam", "progress_est"])
     est = s.progress_est.to_numpy(dtype=float)
     lam = s.lam.to_numpy(dtype=float)
     sel = (s.phase.to_numpy() == 2) & np.isfinite(est) & np.isfinite(lam)
-    return lam[sel], est[sel]
+    return s.t.to_numpy(dtype=float)[sel], lam[sel], est[sel]
+
+
+def trial_progress_pairs(run: Run, trial_id: str) -> tuple[np.ndarray, np.ndarray]:
+    """True trajectory progress and the online estimate on one trial's true-Driving steps that have an estimate
+    (the samples the estimator is scored on)."""
+    _, lam, est = _scored_steps(run, trial_id)
+    return lam, est
+
+
+def split_progress_pairs(
+    run: Run, trial_id: str, split_at_s: float
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """:func:`trial_progress_pairs` in two parts: the steps before ``split_at_s`` [s] (e.g. the adaptation's time)
+    and those from it on."""
+    t, lam, est = _scored_steps(run, trial_id)
+    before = t < split_at_s
+    return (lam[before], est[before]), (lam[~before], est[~before])
 
 
 def _pooled_regression(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, float]:
@@ -73,6 +89,10 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
         f"output latency of {2 * latency_steps} ms.",
         "",
     ]
+    spindle = run.info.get("spindle")
+    if spindle:
+        when = {"start": "at the start of the trial (it runs through Idle)", "grab": "at the GRAB cue"}
+        md += [f"The drill's motor is switched on {when.get(spindle['switch_on'], 'at the GO cue')}.", ""]
     data: dict = {"trials": len(run.trials), "ok": len(ok)}
     if ok.empty:
         md.append("No trial completed.")
@@ -88,6 +108,13 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     pooled_rmse, pooled_r2 = _pooled_regression([pairs[t] for t in deployed.trial_id])
     all_rmse, all_r2 = _pooled_regression(list(pairs.values()))
     adapted = float(c3.adapted_before_contact.mean()) if len(c3) else math.nan
+    # Under C3 the estimate matters until the adaptation; after it the damping is b_high whatever it says, and
+    # the subject, feeling the heavier robot, moves unlike any of A's training trials (A adapted at Contact).
+    split = [split_progress_pairs(run, r.trial_id, r.t_adapt) for r in c3.itertuples() if math.isfinite(r.t_adapt)]
+    rmse_before, r2_before = _pooled_regression([b for b, _ in split])
+    rmse_after, r2_after = _pooled_regression([a for _, a in split])
+    after_share = sum(len(a[0]) for _, a in split) / max(sum(len(b[0]) + len(a[0]) for b, a in split), 1)
+    post_s = (c3.t_c - c3.t_adapt).where(c3.adapted_before_contact) if len(c3) else pd.Series(dtype=float)
     data.update(
         {
             "accuracy": accuracy,
@@ -103,6 +130,13 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
             "detector_us": float(ok.detector_us.mean()),
             "estimator_us": float(ok.estimator_us.mean()),
             "estimator_coverage": float(ok.estimator_coverage.mean()),
+            "rmse_before_adaptation": rmse_before,
+            "r2_before_adaptation": r2_before,
+            "rmse_after_adaptation": rmse_after,
+            "r2_after_adaptation": r2_after,
+            "after_adaptation_share": after_share,
+            "driving_after_adaptation_s": float(post_s.median()) if post_s.notna().any() else math.nan,
+            "driving_s_c3": float(c3.driving_s.median()) if len(c3) else math.nan,
         }
     )
     failed = run.trials[run.trials.status != "ok"]
@@ -120,6 +154,11 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
         f"| estimator R^2 ({data['estimator_trials']} trials) | {pooled_r2:.4f} | {_num(paper.get('r2'))} |",
         f"| estimator RMSE, R^2 over the trials of every controller | {all_rmse:.4f}, {all_r2:.4f} | |",
         f"| share of true Driving with an estimate | {100 * data['estimator_coverage']:.1f} % | |",
+        f"| estimator RMSE, R^2 before the adaptation (C3) | {rmse_before:.4f}, {r2_before:.4f} | |",
+        f"| estimator RMSE, R^2 from the adaptation to Contact (C3; {100 * after_share:.0f} % of the scored steps; "
+        f"R^2 over the short range of lambda left, so compare the RMSE) | {rmse_after:.4f}, {r2_after:.4f} | |",
+        f"| Driving from the adaptation to Contact, median (C3; of {data['driving_s_c3']:.2f} s of Driving) | "
+        f"{data['driving_after_adaptation_s']:.2f} s | |",
         f"| C3 trials adapted before Contact | {_pct(adapted)} ({int(c3.adapted_before_contact.sum())} of "
         f"{len(c3)}) | {_pct(paper.get('adapted_share'))} |",
         f"| inference per step: LSTM detector | {data['detector_us']:.0f} us | |",

@@ -5,6 +5,8 @@
 * ``B``: the learned models online on the spring, three controllers (72 trials).
 * ``C``: the learned models online on the drilling board, C3 (24 trials).
 * ``quick``: the quick A -> B -> C chain (``--quick`` of each), ending with the report.
+* any other definition in ``experiments/`` (``C-spindle-go``: C with the drill switched on at GO), or the path of a
+  ``.toml`` definition: collected, and with the learned controllers run online as B and C are.
 
 Results go to ``--out`` (default ``runs/<experiment>``, or ``runs/<experiment>-quick`` with ``--quick``); see
 :mod:`phri_sim.data` for what is in it. Usage errors print one line and exit with code 2.
@@ -19,6 +21,7 @@ from pathlib import Path
 from phri_sim.errors import PhriSimError
 from phri_sim.experiments import load_experiment
 from phri_sim.parallel import BACKENDS, default_workers
+from phri_sim.paths import experiments_dir
 from phri_sim.report import collection_summary, update_summary
 from phri_sim.runner import CollectionOptions, collect
 
@@ -32,7 +35,10 @@ class _Parser(argparse.ArgumentParser):
 
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="python -m phri_sim.run_experiment", description=__doc__.splitlines()[0])
-    p.add_argument("experiment", help="A, B, C, quick, or the path of an experiment definition (.toml)")
+    p.add_argument(
+        "experiment",
+        help="A, B, C, quick, another definition in experiments/ (C-spindle-go), or the path of a definition (.toml)",
+    )
     p.add_argument("--quick", action="store_true", help="a small representative subset (about a minute)")
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/<experiment>[-quick])")
     p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
@@ -100,8 +106,10 @@ def run_collection(args, name: str, quick: bool, policy_factory=None) -> Path:
     experiment = load_experiment(name)
     if quick:
         experiment = experiment.quick()
+    # The run folder is named after the definition's file (a variant of C named "C" must not land in runs/C).
+    folder = Path(str(name)).stem
     name = experiment.name
-    out = args.out if args.out is not None and args.experiment != "quick" else _default_out(name, quick)
+    out = args.out if args.out is not None and args.experiment != "quick" else _default_out(folder, quick)
     options = CollectionOptions(
         seed=args.seed,
         workers=args.workers,
@@ -193,7 +201,8 @@ def run_online(args, name: str, quick: bool) -> Path:
     OnlineModels.load(models)  # fail early, with the reason and the command that makes them
     config = OnlineConfig(update_every_steps=args.update_every, latency_steps=args.latency_steps)
     out = run_collection(args, name, quick, policy_factory=OnlinePolicyFactory(str(models), config))
-    section = online_section(load_run(out), name, args.update_every, args.latency_steps)
+    title = load_experiment(name).name
+    section = online_section(load_run(out), title, args.update_every, args.latency_steps)
     section["models"] = str(models)
     section["online_config"] = {
         "adaptation_threshold": config.adaptation_threshold,
@@ -204,7 +213,7 @@ def run_online(args, name: str, quick: bool) -> Path:
     }
     update_summary(out, "online", section)
     print(
-        f"Experiment {name}: online subtask accuracy {100 * section.get('accuracy', float('nan')):.1f} %, "
+        f"Experiment {title}: online subtask accuracy {100 * section.get('accuracy', float('nan')):.1f} %, "
         f"estimator R^2 {section.get('r2', float('nan')):.3f} ({section.get('estimator_trials', 'all')} trials); "
         f"see {out / 'report.md'}"
     )
@@ -221,8 +230,11 @@ def main(argv: list[str] | None = None) -> int:
         _parser().error("--address needs --backend ray")
     if not (1 <= args.update_every <= 500) or not (0 <= args.latency_steps <= 500):
         _parser().error("--update-every must be in [1, 500] and --latency-steps in [0, 500]")
-    if args.experiment not in ("A", "B", "C", "quick") and not args.experiment.endswith(".toml"):
-        _parser().error(f"unknown experiment {args.experiment!r}: expected A, B, C, quick or a .toml definition")
+    known = sorted(p.stem for p in experiments_dir().glob("*.toml"))
+    if args.experiment not in (*known, "quick") and not args.experiment.endswith(".toml"):
+        _parser().error(
+            f"unknown experiment {args.experiment!r}: expected {', '.join(known)}, quick or a .toml definition"
+        )
     try:
         if args.experiment == "quick":
             out = run_collection(args, "A", True)
@@ -235,6 +247,8 @@ def main(argv: list[str] | None = None) -> int:
         elif args.experiment == "A":
             out = run_collection(args, "A", args.quick)
             run_learning(args, out, args.quick)
+        elif set(load_experiment(args.experiment).controllers) & {"C2", "C3"}:
+            run_online(args, args.experiment, args.quick)  # a variant of B or C: the learned models online
         else:
             run_collection(args, args.experiment, args.quick)
     except PhriSimError as exc:

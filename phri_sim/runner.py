@@ -13,7 +13,7 @@ import math
 import shutil
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -158,6 +158,7 @@ def _run_info(experiment: ExperimentDef, specs: list[TrialSpec], options: Collec
         "seed": options.seed,
         "trials": len(specs),
         "trial_ids": [s.trial_id for s in specs],
+        "spindle": asdict(experiment.spindle) if experiment.workpiece == "drill" else None,
         "phri_sim_version": __version__,
     }
 
@@ -177,7 +178,7 @@ def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
                     target.unlink(missing_ok=True)
         elif options.resume:
             previous = json.loads(run_json.read_text())
-            for key in ("experiment", "quick", "seed", "trial_ids"):
+            for key in ("experiment", "quick", "seed", "trial_ids", "spindle"):
                 if previous.get(key) != info[key]:
                     raise DatasetError(
                         f"{out} holds a different run ({key} differs); resume it with the same options, or choose "

@@ -463,6 +463,7 @@ class Testbed:
         self._refill_noise()
         self._tare()
         self._schedule = DampingSchedule(cfg.initial_damping, cfg.transition_s)
+        self._spindle_running = self._spindle is not None and cfg.spindle.switch_on == "start"
         capacity = math.ceil(cfg.max_duration_s / cfg.control_period_s) + 1
         self._rec = np.zeros((capacity, len(SIGNAL_COLUMNS)))
         self._k = 0
@@ -551,10 +552,19 @@ class Testbed:
             axis = sim.site_xmat[sim.tip_site].reshape(3, 3)[:, 2]
             touching = self._rec[k, _COL_CONTACT] > 0
             sim.xfrc_applied[sim.motor_body, :3] = self._spindle.update(
-                t, axis, float(sim.qvel[self._cut_dof]), touching
+                t, axis, float(sim.qvel[self._cut_dof]), touching, self._spindle_running
             )
         sim.actuate()
         return True
+
+    def start_spindle(self) -> None:
+        """Switch the drill's motor on (on the drilling board; nothing happens on the spring)."""
+        self._spindle_running = self._spindle is not None
+
+    @property
+    def spindle_running(self) -> bool:
+        """Whether the drill's motor runs (always False on the spring)."""
+        return self._spindle_running
 
     def set_damping_target(self, damping_ns_per_m: float) -> None:
         """Move b to ``damping_ns_per_m`` along the cubic, starting now."""

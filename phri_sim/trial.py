@@ -71,7 +71,7 @@ def run_trial(
         spec: The trial (conditions, controller, seed).
         subject: The virtual subject.
         policy: The damping policy (default: the controller's, for ``rule`` and ``C1``).
-        testbed_config: Testbed settings (the scene is always the trial's).
+        testbed_config: Testbed settings (the scene and the drill's spindle are always the trial's).
         protocol: Protocol timing and thresholds.
         max_duration_s: Stop after this much simulated time (a truncated trial is reported as failed); None runs
             to the end of the protocol.
@@ -83,7 +83,9 @@ def run_trial(
     config = testbed_config or TestbedConfig(scene=scene, max_duration_s=protocol_cfg.max_duration_s + 1.0)
     levels = config.damping
     initial = policy.reset(levels)
-    config = TestbedConfig(**{**config.__dict__, "scene": scene, "initial_damping_ns_per_m": initial})
+    config = TestbedConfig(
+        **{**config.__dict__, "scene": scene, "spindle": spec.spindle, "initial_damping_ns_per_m": initial}
+    )
     testbed = Testbed(config, np.random.default_rng(rng.integers(1 << 63)))
     home = home_tip_position(scene.workpiece)
     surface_x = testbed.sim.workpiece_surface_x
@@ -115,6 +117,8 @@ def run_trial(
         fa = row[_FHA]
         phases[k] = trial.update(t, row, human.gripping, math.sqrt(float(fa @ fa)))
         k += 1
+        if not testbed.spindle_running and _spindle_cue_shown(spec.spindle.switch_on, trial.cues):
+            testbed.start_spindle()
         target = policy.update(t, row, trial.cues)
         if target != testbed.damping_target_ns_per_m:
             testbed.set_damping_target(target)
@@ -143,6 +147,15 @@ def run_trial(
     if "phase_pred" in signals:
         summary.update(online_metrics(signals, summary))
     return TrialResult(spec, status, error, summary, signals)
+
+
+def _spindle_cue_shown(switch_on: str, cues) -> bool:
+    """Whether the cue that switches the drill's motor on has been shown (``start``: the motor is on already)."""
+    if switch_on == "grab":
+        return cues.grab_s is not None
+    if switch_on == "go":
+        return cues.go_s is not None
+    return False
 
 
 def online_metrics(signals: pd.DataFrame, summary: dict) -> dict:

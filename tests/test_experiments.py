@@ -7,6 +7,7 @@ import pytest
 
 from phri_sim.errors import ConfigError
 from phri_sim.experiments import load_experiment, target_diameter_m, trial_seed
+from phri_sim.paths import experiments_dir
 from phri_sim.subjects import SubjectParams, load_population, load_subjects
 
 
@@ -107,3 +108,43 @@ def test_bad_subject_parameters(tmp_path):
     path.write_text("[subjects.X]\nmax_forse_n = 3\n")
     with pytest.raises(ConfigError, match="unknown parameters"):
         load_subjects(path)
+
+
+_DRILL = (
+    'name="X"\nworkpiece="drill"\nlp_cm=[18]\nsquare_cm=7\ncorners=["TL"]\niod=[4]\nrepetitions=1\n'
+    'subjects=["S6"]\ncontrollers=["C3"]\n'
+)
+
+
+@pytest.mark.parametrize(
+    ("table", "match"),
+    [
+        ('[spindle]\nswitch_on = "later"\n', "switch_on"),
+        ("[spindle]\nswitch_on = 3\n", "a string"),
+        ('[spindle]\nspeed_rpm = "fast"\n', "a number"),
+        ("[spindle]\nspeed_rpm = 50\n", "speed_rpm"),
+        ("[spindle]\nrpm = 2400\n", "unknown \\[spindle\\] keys"),
+        ("spindle = 1\n", "must be a table"),
+    ],
+)
+def test_malformed_spindle_tables(tmp_path, table, match):
+    path = tmp_path / "X.toml"
+    path.write_text(_DRILL + table)
+    with pytest.raises(ConfigError, match=match):
+        load_experiment(path)
+
+
+def test_spindle_table_needs_the_drilling_board(tmp_path):
+    path = tmp_path / "X.toml"
+    path.write_text(_DRILL.replace('"drill"', '"spring"').replace('"C3"', '"rule"') + '[spindle]\nswitch_on = "go"\n')
+    with pytest.raises(ConfigError, match="needs workpiece = 'drill'"):
+        load_experiment(path)
+
+
+def test_c_variant_with_the_drill_switched_on_at_go_pairs_with_c():
+    c = load_experiment("C")
+    variant = load_experiment(experiments_dir() / "C-spindle-go.toml")
+    assert c.spindle.switch_on == "start" and variant.spindle.switch_on == "go"
+    a, b = c.trials(0), variant.trials(0)
+    assert [(s.trial_id, s.seed) for s in a] == [(s.trial_id, s.seed) for s in b]
+    assert all(s.spindle.switch_on == "go" for s in b)

@@ -201,3 +201,33 @@ def test_online_windows_match_the_training_windows(models_dir):
     for k in (onset + 5, onset + 300, 1100):
         expected = windows(norm(feats), np.array([k]), ESTIMATOR_WINDOW, onset)[0]
         np.testing.assert_allclose(seen[k], expected, rtol=1e-5, atol=1e-5)
+
+
+def test_estimator_scores_split_at_the_adaptation(tmp_path):
+    import pandas as pd
+    from sklearn.metrics import mean_squared_error, r2_score
+
+    from phri_sim.data import Run
+    from phri_sim.online_report import _pooled_regression, split_progress_pairs, trial_progress_pairs
+
+    # One hand-made trial: 10 steps of 0.1 s; Driving (2) on steps 2-8; no estimate on step 3; adaptation at 0.6 s.
+    t = np.arange(10) * 0.1
+    signals = pd.DataFrame(
+        {
+            "t": t,
+            "phase": [1, 1, 2, 2, 2, 2, 2, 2, 2, 3],
+            "lam": [np.nan, np.nan, 0.0, 0.1, 0.3, 0.5, 0.7, 0.8, 0.9, np.nan],
+            "progress_est": [np.nan, 0.2, 0.1, np.nan, 0.2, 0.5, 0.9, 0.7, 0.8, 0.9],
+        }
+    )
+    (tmp_path / "signals").mkdir()
+    signals.to_parquet(tmp_path / "signals" / "x.parquet")
+    run = Run(path=tmp_path, trials=pd.DataFrame({"trial_id": ["x"]}), summary={}, info={})
+    (lam_b, est_b), (lam_a, est_a) = split_progress_pairs(run, "x", 0.6)
+    np.testing.assert_allclose(lam_b, [0.0, 0.3, 0.5])  # steps 2, 4, 5 (step 3 has no estimate)
+    np.testing.assert_allclose(est_a, [0.9, 0.7, 0.8])  # steps 6-8, from the adaptation on
+    lam, est = trial_progress_pairs(run, "x")
+    np.testing.assert_array_equal(np.concatenate([lam_b, lam_a]), lam)
+    rmse_b, r2_b = _pooled_regression([(lam_b, est_b), (lam_a, est_a)])
+    np.testing.assert_allclose(r2_b, r2_score(lam, est))
+    np.testing.assert_allclose(rmse_b, mean_squared_error(lam, est) ** 0.5)

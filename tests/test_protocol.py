@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from phri_sim.experiments import load_experiment
-from phri_sim.protocol import Phase, driving_progress
+from phri_sim.protocol import Phase, ProtocolConfig, driving_progress
 from phri_sim.subjects import load_subjects
 from phri_sim.trial import run_trial
 
@@ -83,3 +83,29 @@ def test_same_seed_same_trial_different_seed_differs():
     assert other.trial_id == spec.trial_id and other.seed != spec.seed
     c = run_trial(other, SUBJECTS[spec.subject])
     assert len(c.signals) != len(a.signals) or not np.array_equal(c.signals.to_numpy(), a.signals.to_numpy())
+
+
+def test_drill_switched_on_at_go_runs_only_from_the_go_cue():
+    from dataclasses import replace
+
+    from phri_sim.drilling import SpindleConfig
+    from phri_sim.policies import FixedDamping
+
+    spec = load_experiment("C").trials(0)[0]
+    subject, policy = SUBJECTS[spec.subject], FixedDamping(300.0)
+    runs = {
+        when: run_trial(replace(spec, spindle=SpindleConfig(switch_on=when)), subject, policy)
+        for when in ("start", "go")
+    }
+    for r in runs.values():
+        assert r.status == "ok", r.error
+    s = runs["go"].signals
+    fenv = np.linalg.norm(s[["fenv_x", "fenv_y", "fenv_z"]].to_numpy(), axis=1)
+    idle = s.phase.to_numpy() == Phase.IDLE
+    go_s = runs["go"].summary["t_grip"] + ProtocolConfig().hold_s
+    after_go = (s.t.to_numpy() > go_s + 0.05) & (s.phase.to_numpy() < Phase.CONTACT)
+    assert fenv[idle].mean() < 0.12  # sensor noise only
+    assert fenv[after_go].mean() > 0.2  # the spindle's unbalance on top
+    start = runs["start"].signals
+    fenv_start = np.linalg.norm(start[["fenv_x", "fenv_y", "fenv_z"]].to_numpy(), axis=1)
+    assert fenv_start[start.phase.to_numpy() == Phase.IDLE].mean() > 0.2

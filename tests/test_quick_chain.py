@@ -38,3 +38,19 @@ def test_quick_b_and_c_run_the_models_online(quick_runs):
         assert 0.0 <= section["accuracy"] <= 1.0
         assert len(section["confusion"]) == 4
         assert "the learned models online" in (run.path / "report.md").read_text()
+
+
+def test_online_section_scores_the_estimator_before_and_after_the_adaptation(quick_runs):
+    # The quick models rarely adapt before Contact, so the figures may be NaN here; their arithmetic is tested on
+    # a hand-made run in tests/test_online.py.
+    section = load_run(quick_runs["B"]).summary["online"]
+    for key in ("rmse_before_adaptation", "r2_before_adaptation", "rmse_after_adaptation", "after_adaptation_share"):
+        assert key in section
+    assert "before the adaptation (C3)" in (quick_runs["B"] / "report.md").read_text()
+
+
+def test_drilling_report_says_when_the_drill_runs(quick_runs):
+    c = load_run(quick_runs["C"])
+    assert c.info["spindle"]["switch_on"] == "start"
+    assert "The drill's motor is switched on at the start of the trial" in (c.path / "report.md").read_text()
+    assert load_run(quick_runs["B"]).info["spindle"] is None

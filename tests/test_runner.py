@@ -16,6 +16,7 @@ import pytest
 
 from phri_sim.data import SIGNAL_SCHEMA, TRIAL_COLUMNS, load_run, read_trial_summary
 from phri_sim.experiments import load_experiment
+from phri_sim.paths import experiments_dir
 from phri_sim.run_experiment import main
 from phri_sim.runner import CollectionOptions, collect
 from phri_sim.safety import SafetyLimits
@@ -199,3 +200,29 @@ def test_rerun_recording_from_the_cli(definition, tmp_path):
     assert rrd.is_file()
     assert rrd.stat().st_size > 10_000
     pd.testing.assert_frame_equal(load_run(out).trials, pd.read_parquet(out / "trials.parquet"))
+
+
+def test_resume_refuses_a_run_made_with_another_spindle(tmp_path):
+    from phri_sim.data import atomic_write_json
+    from phri_sim.errors import DatasetError
+    from phri_sim.runner import _run_info
+
+    c, variant = load_experiment("C").quick(), load_experiment("C-spindle-go").quick()
+    assert [s.trial_id for s in c.trials(0)] == [s.trial_id for s in variant.trials(0)]
+    out = tmp_path / "c"
+    out.mkdir()
+    # An interrupted quick C run (its run.json), resumed with the drill switched on at GO instead.
+    atomic_write_json(out / "run.json", _run_info(c, c.trials(0), CollectionOptions(), True))
+    with pytest.raises(DatasetError, match="spindle differs"):
+        collect(variant, out, CollectionOptions(resume=True, progress=False), quick=True)
+
+
+def test_bad_spindle_table_is_one_line_exit_2(tmp_path):
+    path = tmp_path / "C-bad.toml"
+    text = (experiments_dir() / "C.toml").read_text().replace('switch_on = "start"', 'switch_on = "never"')
+    path.write_text(text)
+    result = _run_cli(str(path), "--out", str(tmp_path / "out"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "switch_on" in lines[0], result.stderr
+    assert not (tmp_path / "out").exists()

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 
 from phri_sim.admittance import cubic_blend
+from phri_sim.drilling import SpindleConfig
 from phri_sim.errors import ConfigError
 from phri_sim.safety import SafetyLimits, StopReason
 from phri_sim.scene import SPRING_STIFFNESS_N_PER_M, SceneConditions, build_model
 from phri_sim.simulation import Simulation
-from phri_sim.testbed import Testbed, TestbedConfig
+from phri_sim.testbed import SIGNAL_COLUMNS, Testbed, TestbedConfig
 
 FAR = SceneConditions(lp_m=0.30)  # free space for the whole test
 
@@ -145,3 +146,27 @@ def test_same_seed_same_signals():
     for tb in (a, b):
         run(tb, lambda t: [5.0 * math.sin(t), 2.0, 0.0], 0.5)
     np.testing.assert_array_equal(a.recording_array(), b.recording_array())
+
+
+def _tool_force_n(testbed: Testbed, seconds: float) -> float:
+    """Mean magnitude of the compensated tool-sensor force over the next ``seconds`` with the hand off."""
+    start = testbed.steps
+    run(testbed, lambda t: [0.0, 0.0, 0.0], seconds)
+    first = SIGNAL_COLUMNS.index("fenv_x")
+    fenv = testbed.recording_array()[start:, first : first + 3]
+    return float(np.linalg.norm(fenv, axis=1).mean())
+
+
+def test_spindle_vibration_on_the_tool_sensor_only_once_the_motor_runs():
+    drill = SceneConditions(workpiece="drill", lp_m=0.18)
+    running = Testbed(TestbedConfig(scene=drill), np.random.default_rng(3))
+    waiting = Testbed(TestbedConfig(scene=drill, spindle=SpindleConfig(switch_on="go")), np.random.default_rng(3))
+    assert running.spindle_running and not waiting.spindle_running
+    # About 0.3 N of rotating unbalance at 2400 rpm against about 0.09 N of sensor noise (0.05 N per axis).
+    assert _tool_force_n(running, 0.4) > 0.2
+    assert _tool_force_n(waiting, 0.4) < 0.12
+    waiting.start_spindle()
+    assert waiting.spindle_running and _tool_force_n(waiting, 0.4) > 0.2
+    spring = Testbed(TestbedConfig(scene=FAR), np.random.default_rng(3))
+    spring.start_spindle()
+    assert not spring.spindle_running
