@@ -21,7 +21,8 @@ A run directory ``DIR`` (``runs/<experiment>`` by default) holds:
     The trial's summary row is also stored in the file's metadata (``phri_sim.summary``), which is what
     ``--resume`` reads.
 ``DIR/summary.json``, ``DIR/report.md``
-    The run's statistics; ``DIR/run.json``: how it was made.
+    The run's statistics; ``DIR/run.json``: how it was made (experiment, quick, seed, trial ids, package version,
+    and on the drilling board the drill's ``spindle`` settings, e.g. ``switch_on``).
 ``DIR/cv_results.parquet``, ``DIR/models/`` (Experiment A)
     Cross-validation results and the final models (see :mod:`phri_sim.learning`).
 
