@@ -34,6 +34,15 @@ METRICS = {
     "effort_j": "total effort [J] (eq. 8)",
     "osc_peak": "oscillation peak at Contact [m/s]",
 }
+"""The task metrics per trial (section II.F), compared between controllers."""
+
+ONLINE_METRICS = {
+    "online_accuracy": "subtask accuracy, per trial",
+    "online_weighted_f1": "subtask weighted F1, per trial",
+    "estimator_rmse": "estimator RMSE (lambda), per trial",
+    "estimator_r2": "estimator R^2 (lambda), per trial",
+}
+"""The online models' metrics per trial, compared between controllers as the paper's Fig. resultsExpB does."""
 
 
 def total_confusion(trials: pd.DataFrame) -> np.ndarray:
@@ -214,13 +223,13 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     controllers = sorted(ok.controller.unique())
     md += [
         "",
-        "### Task metrics per controller (median [25th-75th percentile])",
+        "### Task and online metrics per controller (median [25th-75th percentile])",
         "",
         "| metric | " + " | ".join(controllers) + " |",
         "|---|" + "---|" * len(controllers),
     ]
     stats = {}
-    for metric, label in METRICS.items():
+    for metric, label in {**METRICS, **ONLINE_METRICS}.items():
         cells = []
         for c in controllers:
             q25, q50, q75 = median_iqr(ok.loc[ok.controller == c, metric])
@@ -236,7 +245,7 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     if len(controllers) >= 2:
         ok["unit"] = ok.subject + "/" + ok.corner + "/" + ok.rep.astype(str)
         tests = []
-        for metric in METRICS:
+        for metric in {**METRICS, **ONLINE_METRICS}:
             wide = long_to_wide(ok, "unit", "controller", metric)
             t = pairwise_wilcoxon(wide, alpha=0.001)
             t.insert(0, "metric", metric)

@@ -47,6 +47,10 @@ def test_online_section_scores_the_estimator_before_and_after_the_adaptation(qui
     for key in ("rmse_before_adaptation", "r2_before_adaptation", "rmse_after_adaptation", "after_adaptation_share"):
         assert key in section
     assert "before the adaptation (C3)" in (quick_runs["B"] / "report.md").read_text()
+    # The online models' per-trial metrics are compared between controllers as the task metrics are.
+    assert {"online_accuracy", "online_weighted_f1", "estimator_rmse", "estimator_r2", "effort_j"} <= {
+        t["metric"] for t in section["tests"]
+    }
 
 
 def test_drilling_report_says_when_the_drill_runs(quick_runs):
