@@ -23,6 +23,14 @@ missing is skipped with a note, and so is a figure whose data the run lacks (the
 ``B_adaptation.png``                subtask, damping and progress against time in one C3 trial
 ``C_vs_B_cm_regression.png``        C's confusion matrix and regression beside B's
 ==================================  ===================================================================
+
+Two studies beyond the paper, written when their runs are given:
+
+==================================  ===================================================================
+``B_update_rates.png``              ``--b-rates DIR ...``: B at several model update rates
+                                    (``run_experiment B --update-every N``)
+``C_spindle_variants.png``          ``--c-variant DIR``: C beside a variant of C (e.g. ``C-spindle-go``)
+==================================  ===================================================================
 """
 
 from __future__ import annotations
@@ -42,7 +50,7 @@ from phri_sim import plotting
 from phri_sim.data import Run, load_run
 from phri_sim.errors import DatasetError
 
-__all__ = ["FIGURE_NAMES", "main", "write_figures"]
+__all__ = ["FIGURE_NAMES", "STUDY_FIGURE_NAMES", "main", "write_figures"]
 
 FIGURE_NAMES: tuple[str, ...] = (
     "A_subtasks",
@@ -58,7 +66,10 @@ FIGURE_NAMES: tuple[str, ...] = (
     "B_adaptation",
     "C_vs_B_cm_regression",
 )
-"""Every figure the command can write (file names without ``.png``)."""
+"""The main figures (file names without ``.png``), written from the A, B and C runs."""
+
+STUDY_FIGURE_NAMES: tuple[str, ...] = ("B_update_rates", "C_spindle_variants")
+"""The studies' figures, written when ``--b-rates`` and ``--c-variant`` are given."""
 
 
 def _load(path: Path | None, name: str, note: Callable[[str], None]) -> Run | None:
@@ -71,7 +82,21 @@ def _load(path: Path | None, name: str, note: Callable[[str], None]) -> Run | No
         return None
 
 
-def _figures(a: Run | None, b: Run | None, c: Run | None, note: Callable[[str], None]):
+def _spindle_label(run: Run) -> str:
+    switch_on = (run.info.get("spindle") or {}).get("switch_on", "start")
+    return {"start": "drill from the start", "grab": "drill on at GRAB", "go": "drill on at GO"}.get(
+        switch_on, switch_on
+    )
+
+
+def _figures(
+    a: Run | None,
+    b: Run | None,
+    c: Run | None,
+    note: Callable[[str], None],
+    b_rates: Sequence[Run] = (),
+    c_variant: Run | None = None,
+):
     """``(name, make_figure)`` for every figure the loaded runs allow."""
     if a is not None:
         yield "A_subtasks", lambda: plotting.plot_subtask_distribution(a.trials)
@@ -93,6 +118,11 @@ def _figures(a: Run | None, b: Run | None, c: Run | None, note: Callable[[str], 
     if c is not None:
         runs = {"Experiment B": b, "Experiment C": c} if b is not None else {"Experiment C": c}
         yield "C_vs_B_cm_regression", lambda: plotting.plot_cm_regression_compare(runs)
+    if b_rates:
+        yield "B_update_rates", lambda: plotting.plot_update_rate_study(b_rates)
+    if c is not None and c_variant is not None:
+        pair = {f"C, {_spindle_label(c)}": c, f"C variant, {_spindle_label(c_variant)}": c_variant}
+        yield "C_spindle_variants", lambda: plotting.plot_cm_regression_compare(pair)
 
 
 def write_figures(
@@ -102,6 +132,8 @@ def write_figures(
     out: str | Path = "docs/figures",
     dpi: int = 100,
     note: Callable[[str], None] | None = None,
+    b_rates: Sequence[str | Path] = (),
+    c_variant: str | Path | None = None,
 ) -> list[Path]:
     """Write the figures of the given runs into ``out`` as PNG files.
 
@@ -110,17 +142,25 @@ def write_figures(
         out: Output folder (created).
         dpi: Resolution of the PNG files.
         note: Called with a line for each thing skipped and each file written (default: print to stderr).
+        b_rates: Runs of B at several model update rates, for ``B_update_rates.png``.
+        c_variant: A run of a variant of C, for ``C_spindle_variants.png`` (beside ``c``).
 
     Returns:
-        The files written, in the order of :data:`FIGURE_NAMES`.
+        The files written, in the order of :data:`FIGURE_NAMES`, then :data:`STUDY_FIGURE_NAMES`.
     """
     note = note or (lambda line: print(line, file=sys.stderr))
     runs = [_load(Path(p) if p is not None else None, name, note) for p, name in ((a, "A"), (b, "B"), (c, "C"))]
+    rates = [r for r in (_load(Path(p), "B (update-rate study)", note) for p in b_rates) if r is not None]
+    variant = _load(Path(c_variant), "C (variant)", note) if c_variant is not None else None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, make in _figures(*runs, note):
-        fig = make()
+    for name, make in _figures(*runs, note, b_rates=rates, c_variant=variant):
+        try:
+            fig = make()
+        except DatasetError as exc:  # e.g. a run given to --b-rates that is not an Experiment B run
+            note(f"skipping {name}: {exc}")
+            continue
         try:
             path = out / f"{name}.png"
             fig.savefig(path, dpi=dpi)
@@ -140,12 +180,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--c", type=Path, default=Path("runs/C-quick"), help="Experiment C run (default runs/C-quick)")
     p.add_argument("--out", type=Path, default=Path("docs/figures"), help="output folder (default docs/figures)")
     p.add_argument("--dpi", type=int, default=100, help="resolution of the PNG files (default 100)")
+    p.add_argument(
+        "--b-rates", type=Path, nargs="+", default=[], metavar="DIR", help="runs of B at several model update rates"
+    )
+    p.add_argument("--c-variant", type=Path, default=None, metavar="DIR", help="a run of a variant of C")
     args = p.parse_args(argv)
     if args.dpi < 10:
         p.error("--dpi must be at least 10")
-    written = write_figures(args.a, args.b, args.c, args.out, dpi=args.dpi)
+    written = write_figures(
+        args.a, args.b, args.c, args.out, dpi=args.dpi, b_rates=args.b_rates, c_variant=args.c_variant
+    )
     if not written:
-        print("no figure written: none of the runs could be read", file=sys.stderr)
+        print("no figure written: no run could be read, or none had the data of a figure", file=sys.stderr)
         return 1
     print(f"{len(written)} figures in {args.out}")
     return 0

@@ -22,7 +22,9 @@ Experiments B and C (sections VI and VII, II.C):
 - :func:`plot_online_metrics`: online and task metrics per controller with brackets (Fig. resultsExpB);
 - :func:`plot_contact_oscillations`: velocity at Contact and its spectrogram for C1, C2 and C3 (Fig.
   spectrogramExpB);
-- :func:`plot_adaptation`: subtask, damping and progress against time in one C3 trial (Fig. adaptplot).
+- :func:`plot_adaptation`: subtask, damping and progress against time in one C3 trial (Fig. adaptplot);
+- :func:`plot_update_rate_study`: B's detection, estimation, oscillation and effort against the models' update rate
+  (a study beyond the paper, whose online update rate is not given).
 
 Brackets mark pairs whose two-sided Wilcoxon signed-rank test is significant after the Bonferroni correction
 (:func:`phri_sim.stats.pairwise_wilcoxon`, alpha = 0.001): :func:`paired_tests` runs the tests,
@@ -74,6 +76,7 @@ __all__ = [
     "plot_progress_regression",
     "plot_speed_profiles",
     "plot_subtask_distribution",
+    "plot_update_rate_study",
     "progress_pairs",
     "total_confusion",
 ]
@@ -1008,4 +1011,61 @@ def plot_adaptation(run: Run, trial_id: str | None = None, threshold: float | No
     lead = tr.get("adapt_lead_s")
     extra = f", adapted {float(lead):.2f} s before Contact" if lead is not None and np.isfinite(float(lead)) else ""
     fig.suptitle(f"Damping adaptation in trial {trial_id} ({tr.get('controller', '?')}{extra})")
+    return fig
+
+
+def _update_rate_hz(run: Run) -> float:
+    section = run.summary.get("online", {})
+    steps = section.get("online_config", {}).get("update_every_steps")
+    if not steps:
+        raise DatasetError(f"{run.path}: summary.json has no online section with update_every_steps")
+    return 500.0 / float(steps)
+
+
+def plot_update_rate_study(runs: Sequence[Run]) -> Figure:
+    """Experiment B at several model update rates (runs of ``run_experiment B --update-every N``), from each run's
+    ``summary.json``: subtask accuracy per controller, the estimator's R² (C3; all of Driving and before the
+    adaptation), the oscillation peak at Contact under C2 and C3 (median and quartiles), and the effort per
+    controller (median and quartiles), against the update rate."""
+    rows = sorted(((_update_rate_hz(run), run.summary["online"]) for run in runs), key=lambda r: -r[0])
+    rates = np.array([r for r, _ in rows])
+    fig, axes = plt.subplots(1, 4, figsize=(16, 3.8), layout="constrained")
+    ax = axes[0]
+    for c in ("C1", "C2", "C3"):
+        acc = [
+            next((x["accuracy"] for x in s.get("by_controller", []) if x["controller"] == c), math.nan) for _, s in rows
+        ]
+        ax.plot(rates, 100 * np.array(acc), "o-", color=CONTROLLER_COLORS[c], label=c)
+    ax.plot(rates, [100 * s.get("accuracy", math.nan) for _, s in rows], "ks--", label="pooled")
+    ax.set(title="subtask accuracy", ylabel="accuracy [%]")
+    ax = axes[1]
+    ax.plot(rates, [s.get("r2", math.nan) for _, s in rows], "o-", color=CONTROLLER_COLORS["C3"], label="Driving")
+    ax.plot(
+        rates,
+        [s.get("r2_before_adaptation", math.nan) for _, s in rows],
+        "o--",
+        color="k",
+        label="before the adaptation",
+    )
+    ax.set(title="estimator R² (C3 trials)", ylabel="R² [-]")
+    for ax, metric, scale, title, unit, controllers in (
+        (axes[2], "osc_peak", 1000.0, "oscillation peak at Contact", "[mm/s]", ("C2", "C3")),
+        (axes[3], "effort_j", 1.0, "total effort in Driving", "[J]", ("C1", "C2", "C3")),
+    ):
+        for c in controllers:
+            q = [s.get("task_metrics", {}).get(metric, {}).get(c, {}) for _, s in rows]
+            med = scale * np.array([x.get("median", math.nan) for x in q])
+            lo = scale * np.array([x.get("q25", math.nan) for x in q])
+            hi = scale * np.array([x.get("q75", math.nan) for x in q])
+            ax.plot(rates, med, "o-", color=CONTROLLER_COLORS[c], label=c)
+            ax.fill_between(rates, lo, hi, color=CONTROLLER_COLORS[c], alpha=0.2, linewidth=0)
+        ax.set(title=title, ylabel=f"{title.split(' at ')[0].split(' in ')[0]} {unit}")
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_xlabel("model update rate [Hz]")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.suptitle(
+        f"Experiment B at {len(rows)} model update rate(s): medians, bands from the 25th to the 75th percentile"
+    )
     return fig

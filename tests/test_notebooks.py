@@ -75,16 +75,31 @@ def test_notebook_executes_on_the_quick_runs(path, notebook_env):
 
 @pytest.mark.slow
 def test_figures_written_from_the_quick_runs(quick_runs, tmp_path):
-    from phri_sim.figures import FIGURE_NAMES, main
+    from phri_sim.figures import FIGURE_NAMES, STUDY_FIGURE_NAMES, main
 
     out = tmp_path / "figures"
     args = ["--a", str(quick_runs["A"]), "--b", str(quick_runs["B"]), "--c", str(quick_runs["C"])]
     assert main([*args, "--out", str(out), "--dpi", "50"]) == 0
     written = sorted(p.stem for p in out.glob("*.png"))
     assert written == sorted(FIGURE_NAMES)
+    # The studies' figures, from stand-ins (the quick B as its only update rate, the quick C as its own variant).
+    studies = ["--b-rates", str(quick_runs["B"]), "--c-variant", str(quick_runs["C"])]
+    assert main([*args, *studies, "--out", str(out), "--dpi", "50"]) == 0
+    written = sorted(p.stem for p in out.glob("*.png"))
+    assert written == sorted(FIGURE_NAMES + STUDY_FIGURE_NAMES)
     for path in out.glob("*.png"):
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert path.stat().st_size > 5_000
+
+
+def test_figures_skips_a_study_whose_run_does_not_fit(quick_runs, tmp_path):
+    from phri_sim.figures import main
+
+    missing = tmp_path / "nothing"
+    args = ["--a", str(missing), "--b", str(missing), "--c", str(missing), "--out", str(tmp_path / "out")]
+    # A's quick run has no online section: the update-rate figure is skipped, so nothing is written.
+    assert main([*args, "--b-rates", str(quick_runs["A"])]) == 1
+    assert not list((tmp_path / "out").glob("*.png"))
 
 
 def test_figures_fails_without_any_run(tmp_path):
