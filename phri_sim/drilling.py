@@ -29,9 +29,13 @@ from phri_sim.errors import ConfigError
 
 __all__ = ["SPINDLE_SWITCH_ON", "Spindle", "SpindleConfig"]
 
-SPINDLE_SWITCH_ON = ("start", "grab", "go")
-"""When the drill's motor is switched on: at the start of the trial (it runs through Idle), at the GRAB THE HANDLE
-cue, or at the GO cue (before Driving). The paper does not say; ``start`` is the default."""
+SPINDLE_SWITCH_ON = {
+    "start": "at the start of the trial",
+    "grab": "at the GRAB cue",
+    "go": "at the GO cue",
+}
+"""When the drill's motor may be switched on, and what each setting means: at the start of the trial, at the GRAB
+THE HANDLE cue, or at the GO cue (before Driving). The paper does not say; ``start`` is the default."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +62,7 @@ class SpindleConfig:
 
     def __post_init__(self) -> None:
         if self.switch_on not in SPINDLE_SWITCH_ON:
-            raise ConfigError(f"spindle switch_on={self.switch_on!r} must be one of {SPINDLE_SWITCH_ON}")
+            raise ConfigError(f"spindle switch_on={self.switch_on!r} must be one of {tuple(SPINDLE_SWITCH_ON)}")
         if not (100.0 <= self.speed_rpm <= 30000.0):
             raise ConfigError("speed_rpm must be in [100, 30000]")
         if not (

@@ -48,6 +48,7 @@ import matplotlib.pyplot as plt
 
 from phri_sim import plotting
 from phri_sim.data import Run, load_run
+from phri_sim.drilling import SPINDLE_SWITCH_ON
 from phri_sim.errors import DatasetError
 
 __all__ = ["FIGURE_NAMES", "STUDY_FIGURE_NAMES", "main", "write_figures"]
@@ -84,9 +85,7 @@ def _load(path: Path | None, name: str, note: Callable[[str], None]) -> Run | No
 
 def _spindle_label(run: Run) -> str:
     switch_on = (run.info.get("spindle") or {}).get("switch_on", "start")
-    return {"start": "drill from the start", "grab": "drill on at GRAB", "go": "drill on at GO"}.get(
-        switch_on, switch_on
-    )
+    return f"drill on {SPINDLE_SWITCH_ON.get(switch_on, switch_on)}"
 
 
 def _figures(

@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from phri_sim.data import Run
+from phri_sim.drilling import SPINDLE_SWITCH_ON
 from phri_sim.metrics import SUBTASK_NAMES, r2, rmse, weighted_f1_from_confusion
 from phri_sim.stats import long_to_wide, median_iqr, pairwise_wilcoxon
 
@@ -63,6 +64,14 @@ def _scored_steps(run: Run, trial_id: str) -> tuple[np.ndarray, np.ndarray, np.n
     return s.t.to_numpy(dtype=float)[sel], lam[sel], est[sel]
 
 
+def _split(
+    steps: tuple[np.ndarray, np.ndarray, np.ndarray], split_at_s: float
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    t, lam, est = steps
+    before = t < split_at_s
+    return (lam[before], est[before]), (lam[~before], est[~before])
+
+
 def trial_progress_pairs(run: Run, trial_id: str) -> tuple[np.ndarray, np.ndarray]:
     """True trajectory progress and the online estimate on one trial's true-Driving steps that have an estimate
     (the samples the estimator is scored on)."""
@@ -75,9 +84,7 @@ def split_progress_pairs(
 ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """:func:`trial_progress_pairs` in two parts: the steps before ``split_at_s`` [s] (e.g. the adaptation's time)
     and those from it on."""
-    t, lam, est = _scored_steps(run, trial_id)
-    before = t < split_at_s
-    return (lam[before], est[before]), (lam[~before], est[~before])
+    return _split(_scored_steps(run, trial_id), split_at_s)
 
 
 def _pooled_regression(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, float]:
@@ -100,8 +107,7 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     ]
     spindle = run.info.get("spindle")
     if spindle:
-        when = {"start": "at the start of the trial (it runs through Idle)", "grab": "at the GRAB cue"}
-        md += [f"The drill's motor is switched on {when.get(spindle['switch_on'], 'at the GO cue')}.", ""]
+        md += [f"The drill's motor is switched on {SPINDLE_SWITCH_ON[spindle['switch_on']]}.", ""]
     data: dict = {"trials": len(run.trials), "ok": len(ok)}
     if ok.empty:
         md.append("No trial completed.")
@@ -109,7 +115,8 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     confusion = total_confusion(ok)
     accuracy = float(np.trace(confusion) / confusion.sum())
     f1 = weighted_f1_from_confusion(confusion)
-    pairs = {trial_id: trial_progress_pairs(run, trial_id) for trial_id in ok.trial_id}
+    scored = {trial_id: _scored_steps(run, trial_id) for trial_id in ok.trial_id}
+    pairs = {trial_id: (lam, est) for trial_id, (_, lam, est) in scored.items()}
     c3 = ok[ok.controller == "C3"]
     # The estimator drives the damping only under C3 (under C1 and C2 it runs in the shadow, on Driving as the
     # detector sees it), so the headline figure is over the C3 trials, where the paper deploys it; all trials too.
@@ -119,7 +126,7 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     adapted = float(c3.adapted_before_contact.mean()) if len(c3) else math.nan
     # Under C3 the estimate matters until the adaptation; after it the damping is b_high whatever it says, and
     # the subject, feeling the heavier robot, moves unlike any of A's training trials (A adapted at Contact).
-    split = [split_progress_pairs(run, r.trial_id, r.t_adapt) for r in c3.itertuples() if math.isfinite(r.t_adapt)]
+    split = [_split(scored[r.trial_id], r.t_adapt) for r in c3.itertuples() if math.isfinite(r.t_adapt)]
     rmse_before, r2_before = _pooled_regression([b for b, _ in split])
     rmse_after, r2_after = _pooled_regression([a for _, a in split])
     after_share = sum(len(a[0]) for _, a in split) / max(sum(len(b[0]) + len(a[0]) for b, a in split), 1)

@@ -562,6 +562,11 @@ class Testbed:
         self._spindle_running = self._spindle is not None
 
     @property
+    def has_spindle(self) -> bool:
+        """Whether the scene has a drill whose motor can run (the drilling board)."""
+        return self._spindle is not None
+
+    @property
     def spindle_running(self) -> bool:
         """Whether the drill's motor runs (always False on the spring)."""
         return self._spindle_running

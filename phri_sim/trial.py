@@ -104,6 +104,8 @@ def run_trial(
     error = ""
     k = 0
     row = testbed.last
+    # The cue that switches the drill on, if the trial waits for one (none on the spring, none if it runs already).
+    spindle_cue = spec.spindle.switch_on if testbed.has_spindle and not testbed.spindle_running else None
     while True:
         t = testbed.time_s
         force = human.act(t, row, trial.cues)
@@ -117,7 +119,7 @@ def run_trial(
         fa = row[_FHA]
         phases[k] = trial.update(t, row, human.gripping, math.sqrt(float(fa @ fa)))
         k += 1
-        if not testbed.spindle_running and _spindle_cue_shown(spec.spindle.switch_on, trial.cues):
+        if spindle_cue is not None and not testbed.spindle_running and _spindle_cue_shown(spindle_cue, trial.cues):
             testbed.start_spindle()
         target = policy.update(t, row, trial.cues)
         if target != testbed.damping_target_ns_per_m:
@@ -150,12 +152,8 @@ def run_trial(
 
 
 def _spindle_cue_shown(switch_on: str, cues) -> bool:
-    """Whether the cue that switches the drill's motor on has been shown (``start``: the motor is on already)."""
-    if switch_on == "grab":
-        return cues.grab_s is not None
-    if switch_on == "go":
-        return cues.go_s is not None
-    return False
+    """Whether the cue that switches the drill's motor on (``grab`` or ``go``) has been shown."""
+    return (cues.grab_s if switch_on == "grab" else cues.go_s) is not None
 
 
 def online_metrics(signals: pd.DataFrame, summary: dict) -> dict:
