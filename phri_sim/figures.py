@@ -29,6 +29,8 @@ Two studies beyond the paper, written when their runs are given:
 ==================================  ===================================================================
 ``B_update_rates.png``              ``--b-rates DIR ...``: B at several model update rates
                                     (``run_experiment B --update-every N``)
+``B_latencies.png``                 ``--b-latencies DIR ...``: B at several latencies of the models'
+                                    outputs (``run_experiment B --latency-steps N``)
 ``C_spindle_variants.png``          ``--c-variant DIR``: C beside a variant of C (e.g. ``C-spindle-go``)
 ==================================  ===================================================================
 """
@@ -69,8 +71,8 @@ FIGURE_NAMES: tuple[str, ...] = (
 )
 """The main figures (file names without ``.png``), written from the A, B and C runs."""
 
-STUDY_FIGURE_NAMES: tuple[str, ...] = ("B_update_rates", "C_spindle_variants")
-"""The studies' figures, written when ``--b-rates`` and ``--c-variant`` are given."""
+STUDY_FIGURE_NAMES: tuple[str, ...] = ("B_update_rates", "B_latencies", "C_spindle_variants")
+"""The studies' figures, written when ``--b-rates``, ``--b-latencies`` and ``--c-variant`` are given."""
 
 
 def _load(path: Path | None, name: str, note: Callable[[str], None]) -> Run | None:
@@ -95,6 +97,7 @@ def _figures(
     note: Callable[[str], None],
     b_rates: Sequence[Run] = (),
     c_variant: Run | None = None,
+    b_latencies: Sequence[Run] = (),
 ):
     """``(name, make_figure)`` for every figure the loaded runs allow."""
     if a is not None:
@@ -119,6 +122,8 @@ def _figures(
         yield "C_vs_B_cm_regression", lambda: plotting.plot_cm_regression_compare(runs)
     if b_rates:
         yield "B_update_rates", lambda: plotting.plot_update_rate_study(b_rates)
+    if b_latencies:
+        yield "B_latencies", lambda: plotting.plot_latency_study(b_latencies)
     if c is not None and c_variant is not None:
         pair = {f"C, {_spindle_label(c)}": c, f"C variant, {_spindle_label(c_variant)}": c_variant}
         yield "C_spindle_variants", lambda: plotting.plot_cm_regression_compare(pair)
@@ -133,6 +138,7 @@ def write_figures(
     note: Callable[[str], None] | None = None,
     b_rates: Sequence[str | Path] = (),
     c_variant: str | Path | None = None,
+    b_latencies: Sequence[str | Path] = (),
 ) -> list[Path]:
     """Write the figures of the given runs into ``out`` as PNG files.
 
@@ -143,6 +149,7 @@ def write_figures(
         note: Called with a line for each thing skipped and each file written (default: print to stderr).
         b_rates: Runs of B at several model update rates, for ``B_update_rates.png``.
         c_variant: A run of a variant of C, for ``C_spindle_variants.png`` (beside ``c``).
+        b_latencies: Runs of B at several latencies of the models' outputs, for ``B_latencies.png``.
 
     Returns:
         The files written, in the order of :data:`FIGURE_NAMES`, then :data:`STUDY_FIGURE_NAMES`.
@@ -150,11 +157,12 @@ def write_figures(
     note = note or (lambda line: print(line, file=sys.stderr))
     runs = [_load(Path(p) if p is not None else None, name, note) for p, name in ((a, "A"), (b, "B"), (c, "C"))]
     rates = [r for r in (_load(Path(p), "B (update-rate study)", note) for p in b_rates) if r is not None]
+    latencies = [r for r in (_load(Path(p), "B (latency study)", note) for p in b_latencies) if r is not None]
     variant = _load(Path(c_variant), "C (variant)", note) if c_variant is not None else None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, make in _figures(*runs, note, b_rates=rates, c_variant=variant):
+    for name, make in _figures(*runs, note, b_rates=rates, c_variant=variant, b_latencies=latencies):
         try:
             fig = make()
         except DatasetError as exc:  # e.g. a run given to --b-rates that is not an Experiment B run
@@ -182,12 +190,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument(
         "--b-rates", type=Path, nargs="+", default=[], metavar="DIR", help="runs of B at several model update rates"
     )
+    p.add_argument(
+        "--b-latencies",
+        type=Path,
+        nargs="+",
+        default=[],
+        metavar="DIR",
+        help="runs of B at several latencies of the models' outputs",
+    )
     p.add_argument("--c-variant", type=Path, default=None, metavar="DIR", help="a run of a variant of C")
     args = p.parse_args(argv)
     if args.dpi < 10:
         p.error("--dpi must be at least 10")
     written = write_figures(
-        args.a, args.b, args.c, args.out, dpi=args.dpi, b_rates=args.b_rates, c_variant=args.c_variant
+        args.a,
+        args.b,
+        args.c,
+        args.out,
+        dpi=args.dpi,
+        b_rates=args.b_rates,
+        c_variant=args.c_variant,
+        b_latencies=args.b_latencies,
     )
     if not written:
         print("no figure written: no run could be read, or none had the data of a figure", file=sys.stderr)

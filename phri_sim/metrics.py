@@ -158,7 +158,7 @@ def _vectors(x: ArrayLike, name: str, n: int) -> np.ndarray:
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{name} must be numeric: {exc}") from exc
     if arr.ndim != 2 or arr.shape[0] != n or arr.shape[1] == 0:
-        raise ConfigError(f"{name} must have shape (len(t), 3) = ({n}, 3), got {arr.shape}")
+        raise ConfigError(f"{name} must have shape (len(t), d) with len(t) = {n} and d >= 1, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ConfigError(f"{name} contains NaN or inf")
     return arr

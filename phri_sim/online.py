@@ -12,7 +12,9 @@ Driving episode: a return to Idle or Tool-Attachment ends an episode, a flicker 
 
 Every change goes along the 200 ms cubic. By default both models infer at every step; ``update_every_steps`` runs
 them less often (the prediction is held in between) and ``latency_steps`` delays their outputs, to reproduce the
-paper's slower online setting and to study it.
+paper's slower online setting and to study it. The latency sits on what the models send back to the controller
+(as if they ran on another computer): the detector, the voting buffer and the estimator see the data without delay
+and pass the detected onset to one another at once; the damping law gets their outputs ``latency_steps`` later.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ class OnlineConfig:
         update_every_steps: Run the models every this many control steps (1: at 500 Hz).
         latency_steps: The models' outputs take effect this many control steps after their input.
         fixed_damping_ns_per_m: C1's damping.
-        max_steps: Longest trial the buffers are sized for.
+        max_steps: Initial size of the per-step buffers in control steps (they grow for a longer trial).
         backend: ``numba`` (the exported single-window kernels, fast) or ``torch`` (the networks themselves).
         always_estimate: Run the estimator at every update even outside detected Driving (its output is then
             discarded): the worst case, for benchmarking.
@@ -153,30 +155,41 @@ class OnlinePolicy(DampingPolicy):
         return self.config.fixed_damping_ns_per_m if self.name == "C1" else self._levels.low_ns_per_m
 
     def reset(self, levels: DampingLevels) -> float:
-        n = self.config.max_steps
         self._levels = levels
-        self._det = np.zeros((n, 3), dtype=np.float32)
-        self._est = np.zeros((n, 2), dtype=np.float32)
-        self._vel = np.zeros((n, 3))
-        self.phase_pred = np.zeros(n, dtype=np.int8)
-        self.progress_est = np.full(n, np.nan, dtype=np.float32)
+        self._allocate(self.config.max_steps)
         self._k = 0
         self._counts = np.zeros(4, dtype=np.int64)
         self._votes: deque[int] = deque()
-        self._pending: deque[tuple[int, int, float]] = deque()
         self._raw = 0
         self._voted = 0
         self._estimate = math.nan
         self._onset: int | None = None
-        self.t_adapt: float | None = None
+        # What the damping law acts on: the models' outputs, ``latency_steps`` after their input.
+        self._pending: deque[tuple[int, int, float]] = deque()
+        self._phase_in = 0
+        self._estimate_in = math.nan
+        self._in_driving = False
+        self._adapted_at: float | None = None  # the control state: b_high since then, by the estimator
+        self.t_adapt: float | None = None  # the report: the adaptation that led into the first detected Contact
+        self._contact_after_adaptation = False
         self.inference_s = {"detector": 0.0, "estimator": 0.0}
         self.inferences = {"detector": 0, "estimator": 0}
         return self.config.fixed_damping_ns_per_m if self.name == "C1" else levels.med_ns_per_m
 
+    def _allocate(self, n: int, keep: int = 0) -> None:
+        """Size the per-step buffers to ``n`` steps, keeping the first ``keep`` steps' contents."""
+        k = keep
+        det, est, vel = np.zeros((n, 3), dtype=np.float32), np.zeros((n, 2), dtype=np.float32), np.zeros((n, 3))
+        phase, progress = np.zeros(n, dtype=np.int8), np.full(n, np.nan, dtype=np.float32)
+        if k:
+            det[:k], est[:k], vel[:k] = self._det[:k], self._est[:k], self._vel[:k]
+            phase[:k], progress[:k] = self.phase_pred[:k], self.progress_est[:k]
+        self._det, self._est, self._vel, self.phase_pred, self.progress_est = det, est, vel, phase, progress
+
     def update(self, t: float, row: np.ndarray, cues: Cues) -> float:
         k = self._k
         if k >= len(self._det):
-            raise ConfigError("trial longer than OnlineConfig.max_steps")
+            self._allocate(2 * len(self._det), keep=k)  # a trial longer than max_steps: grow rather than fail
         v = row[_V]
         self._vel[k] = v
         self._det[k] = (math.sqrt(float(v @ v)), float(np.linalg.norm(row[_FINT])), float(np.linalg.norm(row[_FH])))
@@ -184,15 +197,13 @@ class OnlinePolicy(DampingPolicy):
         acc = float(np.linalg.norm(v - self._vel[k - lag])) / (lag * 0.002) if k >= lag else 0.0
         self._est[k] = (self._det[k, 0], acc)
         cfg = self.config
+        # The models' side: detector, voting buffer and estimator on the data up to this step.
         if k % cfg.update_every_steps == 0:
-            raw = self._detect(k)
             driving = self._voted == 2 and self._onset is not None
-            estimate = self._estimate_progress(k) if driving else math.nan
+            self._raw = self._detect(k)
+            self._estimate = self._estimate_progress(k) if driving else math.nan
             if cfg.always_estimate and not driving:
                 self._estimate_progress(k, onset=max(k - 1000, 0))
-            self._pending.append((k + cfg.latency_steps, raw, estimate))
-        while self._pending and self._pending[0][0] <= k:
-            _, self._raw, self._estimate = self._pending.popleft()
         self._vote(self._raw)
         if self._voted == 2 and self._onset is None:
             self._onset = k
@@ -201,11 +212,25 @@ class OnlinePolicy(DampingPolicy):
             # (a stale onset would feed the estimator the whole hold as "Driving" and adapt at once). A flicker to
             # Contact and back keeps the onset: the movement goes on.
             self._onset = None
-            self.t_adapt = None
         if self._voted != 2:
             self._estimate = math.nan
-        self.phase_pred[k] = self._voted
-        self.progress_est[k] = self._estimate
+        # The controller's side: the outputs reach the damping law latency_steps later (models on another
+        # computer: one delay on what they send back, none between the detector and the estimator).
+        if cfg.latency_steps:
+            self._pending.append((k + cfg.latency_steps, self._voted, self._estimate))
+            while self._pending and self._pending[0][0] <= k:
+                _, self._phase_in, self._estimate_in = self._pending.popleft()
+        else:
+            self._phase_in, self._estimate_in = self._voted, self._estimate
+        if self._phase_in == 2:
+            self._in_driving = True
+        elif self._phase_in < 2 and self._in_driving:
+            self._in_driving = False
+            self._adapted_at = None  # the false episode's adaptation goes with it
+            if not self._contact_after_adaptation:
+                self.t_adapt = None
+        self.phase_pred[k] = self._phase_in
+        self.progress_est[k] = self._estimate_in
         self._k = k + 1
         return self._damping(t)
 
@@ -244,16 +269,20 @@ class OnlinePolicy(DampingPolicy):
         levels = self._levels
         if self.name == "C1":
             return self.config.fixed_damping_ns_per_m
-        phase = self._voted
+        phase = self._phase_in
         if phase == 3:
+            if self.t_adapt is not None:
+                self._contact_after_adaptation = True  # the report keeps this adaptation from now on
             return levels.high_ns_per_m
         if phase == 2:
             if self.name == "C3" and (
-                self.t_adapt is not None
-                or (math.isfinite(self._estimate) and self._estimate >= self.config.adaptation_threshold)
+                self._adapted_at is not None
+                or (math.isfinite(self._estimate_in) and self._estimate_in >= self.config.adaptation_threshold)
             ):
-                if self.t_adapt is None:
-                    self.t_adapt = t
+                if self._adapted_at is None:
+                    self._adapted_at = t
+                    if not self._contact_after_adaptation:
+                        self.t_adapt = t
                 return levels.high_ns_per_m
             return levels.low_ns_per_m
         return levels.med_ns_per_m

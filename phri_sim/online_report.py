@@ -13,7 +13,7 @@ from phri_sim.drilling import SPINDLE_SWITCH_ON
 from phri_sim.metrics import SUBTASK_NAMES, r2, rmse, weighted_f1_from_confusion
 from phri_sim.stats import long_to_wide, median_iqr, pairwise_wilcoxon
 
-__all__ = ["PAPER", "online_section", "split_progress_pairs", "total_confusion", "trial_progress_pairs"]
+__all__ = ["PAPER", "online_section", "pair_units", "split_progress_pairs", "total_confusion", "trial_progress_pairs"]
 
 PAPER = {
     "B": {
@@ -94,6 +94,13 @@ def _pooled_regression(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[floa
     truth = np.concatenate([t for t, _ in pairs])
     est = np.concatenate([e for _, e in pairs])
     return (rmse(truth, est), r2(truth, est)) if len(truth) > 2 else (math.nan, math.nan)
+
+
+def pair_units(trials: pd.DataFrame) -> pd.Series:
+    """The unit of the paired tests, per trial: the same subject, corner, L_p, IoD and repetition under each
+    controller."""
+    cols = [trials[c].astype(str) for c in ("subject", "corner", "lp_cm", "iod", "rep")]
+    return cols[0].str.cat(cols[1:], sep="/")
 
 
 def online_section(run: Run, experiment: str, update_every_steps: int = 1, latency_steps: int = 0) -> dict:
@@ -250,7 +257,7 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
         md.append(f"| {label} | " + " | ".join(cells) + " |")
     data["task_metrics"] = stats
     if len(controllers) >= 2:
-        ok["unit"] = ok.subject + "/" + ok.corner + "/" + ok.rep.astype(str)
+        ok["unit"] = pair_units(ok)
         tests = []
         for metric in {**METRICS, **ONLINE_METRICS}:
             wide = long_to_wide(ok, "unit", "controller", metric)
@@ -258,11 +265,12 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
             t.insert(0, "metric", metric)
             tests.append(t)
         tests = pd.concat(tests, ignore_index=True)
+        n_pairs = len(controllers) * (len(controllers) - 1) // 2
         data["tests"] = tests.to_dict(orient="records")
         md += [
             "",
-            "Paired Wilcoxon signed-rank tests (pairs: same subject, corner and repetition), Bonferroni-"
-            "corrected over the three controller pairs, alpha = 0.001:",
+            "Paired Wilcoxon signed-rank tests (pairs: same subject, corner, L_p, IoD and repetition), Bonferroni-"
+            f"corrected over the {n_pairs} controller pair{'s' if n_pairs > 1 else ''}, alpha = 0.001:",
             "",
             "| metric | pair | n | p | p (Bonferroni) | significant |",
             "|---|---|---|---|---|---|",

@@ -23,6 +23,7 @@ Experiments B and C (sections VI and VII, II.C):
 - :func:`plot_contact_oscillations`: velocity at Contact and its spectrogram for C1, C2 and C3 (Fig.
   spectrogramExpB);
 - :func:`plot_adaptation`: subtask, damping and progress against time in one C3 trial (Fig. adaptplot);
+- :func:`plot_latency_study`: the same panels against the latency of the models' outputs
 - :func:`plot_update_rate_study`: B's detection, estimation, oscillation and effort against the models' update rate
   (a study beyond the paper, whose online update rate is not given).
 
@@ -72,6 +73,7 @@ __all__ = [
     "plot_contact_oscillations",
     "plot_cv_boxes",
     "plot_driving_stats",
+    "plot_latency_study",
     "plot_online_metrics",
     "plot_progress_regression",
     "plot_speed_profiles",
@@ -1014,58 +1016,75 @@ def plot_adaptation(run: Run, trial_id: str | None = None, threshold: float | No
     return fig
 
 
-def _update_rate_hz(run: Run) -> float:
-    section = run.summary.get("online", {})
-    steps = section.get("online_config", {}).get("update_every_steps")
-    if not steps:
+def _online_config(run: Run) -> dict:
+    config = run.summary.get("online", {}).get("online_config", {})
+    if not config.get("update_every_steps"):
         raise DatasetError(f"{run.path}: summary.json has no online section with update_every_steps")
-    return 500.0 / float(steps)
+    return config
 
 
-def plot_update_rate_study(runs: Sequence[Run]) -> Figure:
-    """Experiment B at several model update rates (runs of ``run_experiment B --update-every N``), from each run's
-    ``summary.json``: subtask accuracy per controller, the estimator's R² (C3; all of Driving and before the
-    adaptation), the oscillation peak at Contact under C2 and C3 (median and quartiles), and the effort per
-    controller (median and quartiles), against the update rate."""
-    rows = sorted(((_update_rate_hz(run), run.summary["online"]) for run in runs), key=lambda r: -r[0])
-    rates = np.array([r for r, _ in rows])
+def _study_rows(runs: Sequence[Run], varied: str, held: str) -> list[tuple[dict, dict]]:
+    """``(online_config, online section)`` per run; the runs must agree on the setting ``held``."""
+    rows = [(_online_config(run), run.summary["online"]) for run in runs]
+    held_values = {config.get(held, 0) for config, _ in rows}
+    if len(held_values) > 1:
+        raise DatasetError(f"the runs of a study of {varied} differ in {held} too: {sorted(held_values)}")
+    return rows
+
+
+def _plot_online_study(rows: Sequence[dict], x: np.ndarray, xlabel: str, log_x: bool, title: str) -> Figure:
+    """B's subtask accuracy per controller, the estimator's R² (C3; all of Driving and before the adaptation), the
+    oscillation peak at Contact under C2 and C3 and the effort per controller (median and quartiles), against x."""
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.8), layout="constrained")
     ax = axes[0]
     for c in ("C1", "C2", "C3"):
         acc = [
-            next((x["accuracy"] for x in s.get("by_controller", []) if x["controller"] == c), math.nan) for _, s in rows
+            next((r["accuracy"] for r in s.get("by_controller", []) if r["controller"] == c), math.nan) for s in rows
         ]
-        ax.plot(rates, 100 * np.array(acc), "o-", color=CONTROLLER_COLORS[c], label=c)
-    ax.plot(rates, [100 * s.get("accuracy", math.nan) for _, s in rows], "ks--", label="pooled")
+        ax.plot(x, 100 * np.array(acc), "o-", color=CONTROLLER_COLORS[c], label=c)
+    ax.plot(x, [100 * s.get("accuracy", math.nan) for s in rows], "ks--", label="pooled")
     ax.set(title="subtask accuracy", ylabel="accuracy [%]")
     ax = axes[1]
-    ax.plot(rates, [s.get("r2", math.nan) for _, s in rows], "o-", color=CONTROLLER_COLORS["C3"], label="Driving")
-    ax.plot(
-        rates,
-        [s.get("r2_before_adaptation", math.nan) for _, s in rows],
-        "o--",
-        color="k",
-        label="before the adaptation",
-    )
+    ax.plot(x, [s.get("r2", math.nan) for s in rows], "o-", color=CONTROLLER_COLORS["C3"], label="Driving")
+    ax.plot(x, [s.get("r2_before_adaptation", math.nan) for s in rows], "o--", color="k", label="before the adaptation")
     ax.set(title="estimator R² (C3 trials)", ylabel="R² [-]")
-    for ax, metric, scale, title, unit, controllers in (
+    for ax, metric, scale, name, unit, controllers in (
         (axes[2], "osc_peak", 1000.0, "oscillation peak at Contact", "[mm/s]", ("C2", "C3")),
         (axes[3], "effort_j", 1.0, "total effort in Driving", "[J]", ("C1", "C2", "C3")),
     ):
         for c in controllers:
-            q = [s.get("task_metrics", {}).get(metric, {}).get(c, {}) for _, s in rows]
-            med = scale * np.array([x.get("median", math.nan) for x in q])
-            lo = scale * np.array([x.get("q25", math.nan) for x in q])
-            hi = scale * np.array([x.get("q75", math.nan) for x in q])
-            ax.plot(rates, med, "o-", color=CONTROLLER_COLORS[c], label=c)
-            ax.fill_between(rates, lo, hi, color=CONTROLLER_COLORS[c], alpha=0.2, linewidth=0)
-        ax.set(title=title, ylabel=f"{title.split(' at ')[0].split(' in ')[0]} {unit}")
+            q = [s.get("task_metrics", {}).get(metric, {}).get(c, {}) for s in rows]
+            med = scale * np.array([r.get("median", math.nan) for r in q])
+            lo = scale * np.array([r.get("q25", math.nan) for r in q])
+            hi = scale * np.array([r.get("q75", math.nan) for r in q])
+            ax.plot(x, med, "o-", color=CONTROLLER_COLORS[c], label=c)
+            ax.fill_between(x, lo, hi, color=CONTROLLER_COLORS[c], alpha=0.2, linewidth=0)
+        ax.set(title=name, ylabel=f"{name.split(' at ')[0].split(' in ')[0]} {unit}")
     for ax in axes:
-        ax.set_xscale("log")
-        ax.set_xlabel("model update rate [Hz]")
+        if log_x:
+            ax.set_xscale("log")
+        ax.set_xlabel(xlabel)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-    fig.suptitle(
-        f"Experiment B at {len(rows)} model update rate(s): medians, bands from the 25th to the 75th percentile"
-    )
+    fig.suptitle(f"{title}: medians, bands from the 25th to the 75th percentile")
     return fig
+
+
+def plot_update_rate_study(runs: Sequence[Run]) -> Figure:
+    """Experiment B at several model update rates (runs of ``run_experiment B --update-every N``, all with the same
+    latency), from each run's ``summary.json``: subtask accuracy per controller, the estimator's R² (C3; all of
+    Driving and before the adaptation), the oscillation peak at Contact under C2 and C3 (median and quartiles), and
+    the effort per controller (median and quartiles), against the update rate."""
+    rows = sorted(_study_rows(runs, "update rate", "latency_steps"), key=lambda r: r[0]["update_every_steps"])
+    rates = np.array([500.0 / config["update_every_steps"] for config, _ in rows])
+    title = f"Experiment B at {len(rows)} model update rate(s)"
+    return _plot_online_study([s for _, s in rows], rates, "model update rate [Hz]", True, title)
+
+
+def plot_latency_study(runs: Sequence[Run]) -> Figure:
+    """Experiment B at several output latencies of the models (runs of ``run_experiment B --latency-steps N``, all
+    at the same update rate): the panels of :func:`plot_update_rate_study`, against the latency in [ms]."""
+    rows = sorted(_study_rows(runs, "latency", "update_every_steps"), key=lambda r: r[0].get("latency_steps", 0))
+    latencies = np.array([2.0 * config.get("latency_steps", 0) for config, _ in rows])
+    title = f"Experiment B at {len(rows)} output latenc{'y' if len(rows) == 1 else 'ies'} of the models"
+    return _plot_online_study([s for _, s in rows], latencies, "latency of the models' outputs [ms]", False, title)

@@ -25,7 +25,8 @@ def _stats(values: pd.Series) -> dict:
     v = values.dropna().to_numpy(dtype=float)
     if v.size == 0:
         return {"mean": math.nan, "sd": math.nan, "median": math.nan, "n": 0}
-    return {"mean": float(v.mean()), "sd": float(v.std()), "median": float(np.median(v)), "n": int(v.size)}
+    sd = float(v.std(ddof=1)) if v.size > 1 else math.nan  # the sample SD
+    return {"mean": float(v.mean()), "sd": sd, "median": float(np.median(v)), "n": int(v.size)}
 
 
 def collection_summary(

@@ -84,21 +84,51 @@ def _default_out(experiment: str, quick: bool) -> Path:
     return Path("runs") / (f"{experiment}-quick" if quick else experiment)
 
 
-def _write_rerun(args, out: Path, experiment) -> None:
+def _explicit_rerun_ids(args) -> list[str] | None:
+    """The trial ids of ``--rerun-trials``, or None when it gives a number of trials."""
+    if args.rerun_trials.strip().isdigit():
+        return None
+    return [s.strip() for s in args.rerun_trials.split(",") if s.strip()]
+
+
+def _check_rerun_trials(args, experiments) -> None:
+    """Refuse unknown ``--rerun-trials`` ids before anything runs (not after a collection of many minutes)."""
+    ids = _explicit_rerun_ids(args)
+    if args.rerun is None or ids is None:
+        return
+    known = {spec.trial_id for experiment in experiments for spec in experiment.trials(args.seed)}
+    unknown = [i for i in ids if i not in known]
+    if unknown:
+        raise PhriSimError(f"--rerun-trials: unknown trial ids {unknown}")
+
+
+def _rerun_path(args, folder: str, quick: bool) -> Path:
+    """``--rerun`` itself, or in the quick chain one recording per experiment beside it (rec-A-quick.rrd, ...)."""
+    path = Path(args.rerun)
+    if args.experiment != "quick":
+        return path
+    return path.with_name(f"{path.stem}-{_default_out(folder, quick).name}{path.suffix or '.rrd'}")
+
+
+def _write_rerun(args, out: Path, experiment, folder: str, quick: bool) -> None:
     from phri_sim.data import load_run
     from phri_sim.rerun_log import write_recording
 
     run = load_run(out)
-    ok = run.ok_trials
-    if args.rerun_trials.isdigit():
-        ids = list(ok.trial_id[: int(args.rerun_trials)])
+    ok = set(run.ok_trials.trial_id)
+    ids = _explicit_rerun_ids(args)
+    if ids is None:
+        ids = list(run.ok_trials.trial_id[: int(args.rerun_trials)])
     else:
-        ids = [s.strip() for s in args.rerun_trials.split(",") if s.strip()]
-        unknown = [i for i in ids if i not in set(run.trials.trial_id)]
-        if unknown:
-            raise PhriSimError(f"--rerun-trials: unknown trial ids {unknown}")
+        ids = [i for i in ids if i in set(run.trials.trial_id)]  # in the quick chain, this experiment's ones
+        failed = [i for i in ids if i not in ok]
+        if failed:
+            print(f"Rerun recording: trials {failed} failed and have no signals; left out")
+        ids = [i for i in ids if i in ok]
+    if not ids:
+        return
     specs = {s.trial_id: s for s in experiment.trials(args.seed)}
-    path = write_recording(args.rerun, ((i, specs[i].scene(), run.signals(i)) for i in ids))
+    path = write_recording(_rerun_path(args, folder, quick), ((i, specs[i].scene(), run.signals(i)) for i in ids))
     print(f"Rerun recording of {len(ids)} trials: {path} (open it with: rerun {path})")
 
 
@@ -109,7 +139,7 @@ def run_collection(args, name: str, quick: bool, policy_factory=None) -> Path:
     # The run folder is named after the definition's file (a variant of C named "C" must not land in runs/C).
     folder = Path(str(name)).stem
     name = experiment.name
-    out = args.out if args.out is not None and args.experiment != "quick" else _default_out(folder, quick)
+    out = args.out if args.out is not None else _default_out(folder, quick)
     options = CollectionOptions(
         seed=args.seed,
         workers=args.workers,
@@ -140,7 +170,7 @@ def run_collection(args, name: str, quick: bool, policy_factory=None) -> Path:
         f"dataset in {out}"
     )
     if args.rerun is not None:
-        _write_rerun(args, out, experiment)
+        _write_rerun(args, out, experiment, folder, quick)
     return out
 
 
@@ -235,7 +265,20 @@ def main(argv: list[str] | None = None) -> int:
         _parser().error(
             f"unknown experiment {args.experiment!r}: expected {', '.join(known)}, quick or a .toml definition"
         )
+    if args.experiment == "quick" and args.out is not None:
+        _parser().error("--out does not apply to quick: it writes runs/A-quick, runs/B-quick and runs/C-quick")
     try:
+        names = ("A", "B", "C") if args.experiment == "quick" else (args.experiment,)
+        quick = args.quick or args.experiment == "quick"
+        definitions = [load_experiment(n) for n in names]
+        definitions = [d.quick() for d in definitions] if quick else definitions
+        for d in definitions:
+            if "rule" in d.controllers and set(d.controllers) & {"C2", "C3"}:
+                raise PhriSimError(
+                    f"experiment {d.name}: controller 'rule' (Experiment A's hard-coded adaptation) cannot run "
+                    "beside the learned controllers C2/C3; put it in a definition of its own"
+                )
+        _check_rerun_trials(args, definitions)
         if args.experiment == "quick":
             out = run_collection(args, "A", True)
             run_learning(args, out, True)
@@ -247,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.experiment == "A":
             out = run_collection(args, "A", args.quick)
             run_learning(args, out, args.quick)
-        elif set(load_experiment(args.experiment).controllers) & {"C2", "C3"}:
+        elif set(definitions[0].controllers) & {"C2", "C3"}:
             run_online(args, args.experiment, args.quick)  # a variant of B or C: the learned models online
         else:
             run_collection(args, args.experiment, args.quick)

@@ -18,8 +18,10 @@ def quick_runs(tmp_path_factory):
     import sys
 
     root = tmp_path_factory.mktemp("quick")
+    # One recorded trial per experiment: the chain writes rec-A-quick.rrd, rec-B-quick.rrd and rec-C-quick.rrd.
+    command = [sys.executable, "-m", "phri_sim.run_experiment", "quick", "--no-progress", "--rerun", "rec.rrd"]
     result = subprocess.run(
-        [sys.executable, "-m", "phri_sim.run_experiment", "quick", "--no-progress"],
+        [*command, "--rerun-trials", "1"],
         cwd=root,
         capture_output=True,
         text=True,

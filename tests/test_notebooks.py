@@ -82,8 +82,16 @@ def test_figures_written_from_the_quick_runs(quick_runs, tmp_path):
     assert main([*args, "--out", str(out), "--dpi", "50"]) == 0
     written = sorted(p.stem for p in out.glob("*.png"))
     assert written == sorted(FIGURE_NAMES)
-    # The studies' figures, from stand-ins (the quick B as its only update rate, the quick C as its own variant).
-    studies = ["--b-rates", str(quick_runs["B"]), "--c-variant", str(quick_runs["C"])]
+    # The studies' figures, from stand-ins (the quick B as its only update rate and latency, the quick C as its own
+    # variant).
+    studies = [
+        "--b-rates",
+        str(quick_runs["B"]),
+        "--b-latencies",
+        str(quick_runs["B"]),
+        "--c-variant",
+        str(quick_runs["C"]),
+    ]
     assert main([*args, *studies, "--out", str(out), "--dpi", "50"]) == 0
     written = sorted(p.stem for p in out.glob("*.png"))
     assert written == sorted(FIGURE_NAMES + STUDY_FIGURE_NAMES)
@@ -189,3 +197,20 @@ def test_small_and_empty_groups_degrade_gracefully():
     assert plotting.box_panel(ax, {"X": [1.0], "Y": [], "Z": [np.nan, np.inf]}, tests, ylabel="v [-]") == 0
     assert [t.get_text() for t in ax.get_xticklabels()] == ["X", "Y", "Z"]
     plt.close(fig)
+
+
+def test_a_study_refuses_runs_that_differ_in_the_setting_it_holds(tmp_path):
+    import pandas as pd
+
+    from phri_sim.data import Run
+    from phri_sim.errors import DatasetError
+    from phri_sim.plotting import plot_latency_study, plot_update_rate_study
+
+    def run(update_every: int, latency: int) -> Run:
+        online = {"online_config": {"update_every_steps": update_every, "latency_steps": latency}}
+        return Run(path=tmp_path, trials=pd.DataFrame(), summary={"online": online}, info={})
+
+    with pytest.raises(DatasetError, match="latency_steps"):
+        plot_update_rate_study([run(1, 0), run(10, 50)])
+    with pytest.raises(DatasetError, match="update_every_steps"):
+        plot_latency_study([run(1, 0), run(10, 50)])

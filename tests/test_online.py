@@ -126,6 +126,46 @@ def test_update_rate_and_latency(models_dir):
     np.testing.assert_array_equal(switch, [290, 590, 1590])
 
 
+def test_latency_delays_the_outputs_not_the_onset(models_dir):
+    """The models see the data at once (the estimator's onset is the detector's, at step 550); what they send back
+    reaches the damping law 40 steps later (b_high at 1300 + 40)."""
+    levels = DampingLevels()
+    late = OnlinePolicy("C3", OnlineModels.load(models_dir), OnlineConfig(latency_steps=40))
+    _script(late, phases, lambda k: (k - 550) / 1000)
+    b = np.array(_run(late, 2000))
+    assert late._onset == 550
+    assert b[1339] == levels.low_ns_per_m
+    assert b[1340] == levels.high_ns_per_m
+    assert late.t_adapt == pytest.approx(1340 * 0.002)
+    assert late.progress_est[1040] == pytest.approx(0.45)
+    assert math.isnan(late.progress_est[589])  # Driving reaches the controller at 590
+
+
+def test_the_reported_adaptation_is_the_one_before_the_detected_contact(models_dir):
+    """A return to Tool-Attachment after the detected Contact, then Driving again, keeps the adaptation that led into
+    Contact in the report (the control state starts afresh)."""
+
+    def after_contact(k):
+        return 0 if k < 200 else 1 if k < 500 else 2 if k < 1500 else 3 if k < 1800 else 1 if k < 2100 else 2
+
+    levels = DampingLevels()
+    c3 = OnlinePolicy("C3", OnlineModels.load(models_dir))
+    _script(c3, after_contact, lambda k: (k - 550) / 1000 if k < 2000 else 0.9)
+    b = np.array(_run(c3, 2600))
+    assert b[2000] == levels.med_ns_per_m
+    assert b[2599] == levels.high_ns_per_m  # adapted again in the new episode
+    assert c3.trial_info()["t_adapt"] == pytest.approx(1300 * 0.002)
+
+
+def test_a_trial_longer_than_the_buffers(models_dir):
+    policy = OnlinePolicy("C2", OnlineModels.load(models_dir), OnlineConfig(max_steps=300))
+    _script(policy, phases)
+    _run(policy, 2000)
+    assert policy.signals(2000)["phase_pred"][1999] == 3
+    switch = np.flatnonzero(np.diff(policy.phase_pred[:2000])) + 1
+    np.testing.assert_array_equal(switch, [250, 550, 1550])
+
+
 def test_numba_and_torch_backends_agree(models_dir, rng):
     models = OnlineModels.load(models_dir)
     outs = []
@@ -231,3 +271,27 @@ def test_estimator_scores_split_at_the_adaptation(tmp_path):
     rmse_b, r2_b = _pooled_regression([(lam_b, est_b), (lam_a, est_a)])
     np.testing.assert_allclose(r2_b, r2_score(lam, est))
     np.testing.assert_allclose(rmse_b, mean_squared_error(lam, est) ** 0.5)
+
+
+def test_paired_tests_pair_trials_of_the_same_condition():
+    """Two L_p values with the same subject, corner and repetition are two units, not one (which long_to_wide
+    refuses)."""
+    import pandas as pd
+
+    from phri_sim.online_report import pair_units
+    from phri_sim.stats import long_to_wide
+
+    trials = pd.DataFrame(
+        {
+            "subject": ["S6"] * 4,
+            "corner": ["TL"] * 4,
+            "lp_cm": [12.0, 12.0, 24.0, 24.0],
+            "iod": [4.0] * 4,
+            "rep": [1] * 4,
+            "controller": ["C2", "C3"] * 2,
+            "effort_j": [1.0, 2.0, 3.0, 4.0],
+        }
+    )
+    wide = long_to_wide(trials.assign(unit=pair_units(trials)), "unit", "controller", "effort_j")
+    assert wide.shape == (2, 2)
+    np.testing.assert_array_equal(wide.sort_index().to_numpy(), [[1.0, 2.0], [3.0, 4.0]])

@@ -58,3 +58,11 @@ def test_drilling_report_says_when_the_drill_runs(quick_runs):
     assert c.info["spindle"]["switch_on"] == "start"
     assert "The drill's motor is switched on at the start of the trial" in (c.path / "report.md").read_text()
     assert load_run(quick_runs["B"]).info["spindle"] is None
+
+
+def test_quick_chain_writes_one_recording_per_experiment(quick_runs):
+    root = quick_runs["A"].parent.parent
+    for name in "ABC":
+        path = root / f"rec-{name}-quick.rrd"
+        assert path.is_file() and path.stat().st_size > 10_000, path
+    assert not (root / "rec.rrd").exists()

@@ -138,6 +138,7 @@ def test_forced_failure_is_recorded_and_the_run_completes(definition, tmp_path):
         ["A", "--resume", "--overwrite"],
         ["A", "--seed", "x"],
         ["A", "--address", "1.2.3.4:6379"],
+        ["quick", "--out", "somewhere"],
     ],
 )
 def test_usage_errors_one_line_exit_2(args):
@@ -226,3 +227,16 @@ def test_bad_spindle_table_is_one_line_exit_2(tmp_path):
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "switch_on" in lines[0], result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_definitions_and_trial_ids_are_checked_before_anything_runs(definition, tmp_path, capsys):
+    mixed = tmp_path / "mixed.toml"
+    mixed.write_text(TINY.format(reps=1).replace('controllers = ["rule"]', 'controllers = ["rule", "C3"]'))
+    assert main([str(mixed), "--out", str(tmp_path / "m"), "--no-progress"]) == 2
+    assert "'rule'" in capsys.readouterr().err
+    assert not (tmp_path / "m").exists()
+    rrd = tmp_path / "x.rrd"
+    code = main([str(definition), "--out", str(tmp_path / "r"), "--rerun", str(rrd), "--rerun-trials", "T-nope"])
+    assert code == 2
+    assert "unknown trial ids" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists() and not rrd.exists()

@@ -152,6 +152,8 @@ def _timing_table(timings: list[dict]) -> pd.DataFrame:
             rows.append(
                 {
                     "model": model,
+                    # minimum jerk trains nothing; its jobs are chunks of trials, not folds
+                    "trained": fold.get("fold") != "MJ",
                     **{
                         k: v
                         for k, v in info.items()
@@ -165,7 +167,7 @@ def _timing_table(timings: list[dict]) -> pd.DataFrame:
     return (
         df.groupby("model")
         .agg(
-            folds=("model", "size"),
+            folds=("trained", "sum"),
             train_s_mean=("seconds", "mean") if "seconds" in df else ("model", "size"),
             epochs_mean=("epochs", "mean") if "epochs" in df else ("model", "size"),
             windows=("windows", "mean") if "windows" in df else ("model", "size"),
@@ -262,7 +264,7 @@ def cv_section(results: pd.DataFrame, timings: list[dict], final: dict, seconds:
         ]
         for r in timing.itertuples():
             md.append(
-                f"| {r.model} | {r.folds} | {_fmt(r.train_s_mean)} | {_fmt(r.epochs_mean)} | "
+                f"| {r.model} | {r.folds or '-'} | {_fmt(r.train_s_mean)} | {_fmt(r.epochs_mean)} | "
                 f"{_fmt(r.windows)} | {_fmt(r.inference_us)} |"
             )
     if final:
