@@ -10,14 +10,18 @@ A run directory ``DIR`` (``runs/<experiment>`` by default) holds:
     ``v_avg_mps`` eq. 7, ``effort_j`` eq. 8, ``osc_peak`` the oscillation at Contact [m/s]), the Driving statistics
     (``driving_s``, ``avg_speed_mps``, ``peak_speed_mps``, ``peak_time``, ``onset_speed_mps``,
     ``contact_speed_mps``, ``path_ratio``), ``speed_profile`` (the speed at 0, 1, ..., 100 % of Driving [m/s]) and,
-    in B and C, the online models' metrics.
+    in B and C, the online models' metrics (``online_accuracy``, ``online_weighted_f1``, ``online_confusion``,
+    ``estimator_rmse``, ``estimator_r2``, ``estimator_coverage``) and under C3 ``t_adapt`` [s] (the adaptation in
+    effect when Contact began, see :meth:`phri_sim.online.OnlinePolicy.adaptation_at`), ``adapted_before_contact``
+    and ``adapt_lead_s``.
 ``DIR/signals/<trial_id>.parquet``
     One row per 2 ms control step: ``t``; ``phase`` (ground truth: 0 Idle, 1 Tool-Attachment, 2 Driving,
     3 Contact); ``b`` [Ns/m]; ``x y z`` (tip position, world frame, m); ``vx vy vz`` (measured end-effector
     velocity); ``vref_x..z``; ``fh_x..z`` (hand force as the controller measured it, world frame, N);
     ``fh_applied_x..z`` (what the virtual subject applied); ``fenv_x..z``; ``fint_x..z``; ``depth`` [m];
     ``contact``; ``q1..q7``, ``q_workpiece``; ``tau``, ``lam`` (ground-truth progress, NaN outside Driving). B and C
-    add ``phase_pred`` (the voted online subtask) and ``progress_est`` (the online trajectory-progress estimate).
+    add ``phase_pred`` (the voted online subtask) and ``progress_est`` (the online trajectory-progress estimate), as
+    they reached the damping law (after any ``--latency-steps``).
     The trial's summary row is also stored in the file's metadata (``phri_sim.summary``), which is what
     ``--resume`` reads.
 ``DIR/summary.json``, ``DIR/report.md``

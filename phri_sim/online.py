@@ -76,6 +76,8 @@ class OnlineConfig:
             raise ConfigError("update_every_steps must be in [1, 500]")
         if not (0 <= self.latency_steps <= 500):
             raise ConfigError("latency_steps must be in [0, 500]")
+        if self.max_steps < 1:
+            raise ConfigError("max_steps must be at least 1")
         if self.backend not in ("numba", "torch"):
             raise ConfigError(f"backend must be 'numba' or 'torch', not {self.backend!r}")
 
@@ -169,9 +171,8 @@ class OnlinePolicy(DampingPolicy):
         self._phase_in = 0
         self._estimate_in = math.nan
         self._in_driving = False
-        self._adapted_at: float | None = None  # the control state: b_high since then, by the estimator
-        self.t_adapt: float | None = None  # the report: the adaptation that led into the first detected Contact
-        self._contact_after_adaptation = False
+        self._adapted_at: float | None = None  # b_high since then, by the estimator (None: not adapted)
+        self.adaptations: list[list[float]] = []  # [start, end] in [s] of each adaptation; end NaN while in effect
         self.inference_s = {"detector": 0.0, "estimator": 0.0}
         self.inferences = {"detector": 0, "estimator": 0}
         return self.config.fixed_damping_ns_per_m if self.name == "C1" else levels.med_ns_per_m
@@ -226,9 +227,9 @@ class OnlinePolicy(DampingPolicy):
             self._in_driving = True
         elif self._phase_in < 2 and self._in_driving:
             self._in_driving = False
-            self._adapted_at = None  # the false episode's adaptation goes with it
-            if not self._contact_after_adaptation:
-                self.t_adapt = None
+            if self._adapted_at is not None:  # the false episode's adaptation goes with it
+                self.adaptations[-1][1] = t
+                self._adapted_at = None
         self.phase_pred[k] = self._phase_in
         self.progress_est[k] = self._estimate_in
         self._k = k + 1
@@ -271,8 +272,6 @@ class OnlinePolicy(DampingPolicy):
             return self.config.fixed_damping_ns_per_m
         phase = self._phase_in
         if phase == 3:
-            if self.t_adapt is not None:
-                self._contact_after_adaptation = True  # the report keeps this adaptation from now on
             return levels.high_ns_per_m
         if phase == 2:
             if self.name == "C3" and (
@@ -281,8 +280,7 @@ class OnlinePolicy(DampingPolicy):
             ):
                 if self._adapted_at is None:
                     self._adapted_at = t
-                    if not self._contact_after_adaptation:
-                        self.t_adapt = t
+                    self.adaptations.append([t, math.nan])
                 return levels.high_ns_per_m
             return levels.low_ns_per_m
         return levels.med_ns_per_m
@@ -291,10 +289,30 @@ class OnlinePolicy(DampingPolicy):
         """The online outputs of the first ``n`` steps, as extra signal columns."""
         return {"phase_pred": self.phase_pred[:n].copy(), "progress_est": self.progress_est[:n].copy()}
 
-    def trial_info(self) -> dict:
-        """Per-trial facts of the online pipeline for the trial's summary."""
+    @property
+    def t_adapt(self) -> float | None:
+        """Start of the adaptation in effect now in [s] (None: not adapted, or that adaptation was undone)."""
+        return self._adapted_at
+
+    def adaptation_at(self, t_contact_s: float) -> float:
+        """The C3 adaptation that counts for a Contact at ``t_contact_s`` [s]: the one in effect then (started
+        before it, not undone by a return to Idle or Tool-Attachment before it); else the first one after it; else
+        NaN. With ``t_contact_s`` NaN (no Contact): the one in effect at the end of the trial, else NaN."""
+        if not self.adaptations:
+            return math.nan
+        if not math.isfinite(t_contact_s):
+            start, end = self.adaptations[-1]
+            return start if math.isnan(end) else math.nan
+        for start, end in self.adaptations:
+            if start < t_contact_s and not end <= t_contact_s:  # an end of NaN: still in effect
+                return start
+        return next((start for start, _ in self.adaptations if start >= t_contact_s), math.nan)
+
+    def trial_info(self, t_contact_s: float = math.nan) -> dict:
+        """Per-trial facts of the online pipeline for the trial's summary: ``t_adapt`` (see :meth:`adaptation_at`)
+        and the models' mean inference times in [us]."""
         return {
-            "t_adapt": self.t_adapt if self.t_adapt is not None else math.nan,
+            "t_adapt": self.adaptation_at(t_contact_s),
             "detector_us": 1e6 * self.inference_s["detector"] / max(self.inferences["detector"], 1),
             "estimator_us": 1e6 * self.inference_s["estimator"] / max(self.inferences["estimator"], 1),
         }

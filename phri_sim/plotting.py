@@ -23,7 +23,7 @@ Experiments B and C (sections VI and VII, II.C):
 - :func:`plot_contact_oscillations`: velocity at Contact and its spectrogram for C1, C2 and C3 (Fig.
   spectrogramExpB);
 - :func:`plot_adaptation`: subtask, damping and progress against time in one C3 trial (Fig. adaptplot);
-- :func:`plot_latency_study`: the same panels against the latency of the models' outputs
+- :func:`plot_latency_study`: the panels of :func:`plot_update_rate_study` against the latency of the models' outputs;
 - :func:`plot_update_rate_study`: B's detection, estimation, oscillation and effort against the models' update rate
   (a study beyond the paper, whose online update rate is not given).
 

@@ -49,8 +49,13 @@ class DampingPolicy:
         """Extra per-step signal columns of the first ``n`` steps (none by default)."""
         return {}
 
-    def trial_info(self) -> dict:
-        """Extra per-trial facts for the summary (none by default)."""
+    def trial_info(self, t_contact_s: float = math.nan) -> dict:
+        """Extra per-trial facts for the summary (none by default), after the trial.
+
+        Args:
+            t_contact_s: When Contact began in [s] (the protocol's truth; NaN if it never did), for facts that are
+                relative to it. The policy never sees it during the trial.
+        """
         return {}
 
 

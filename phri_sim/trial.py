@@ -145,7 +145,7 @@ def run_trial(
     for name, values in policy.signals(k).items():
         signals[name] = values
     summary = _summary(spec, status, error, trial, human, testbed, signals)
-    summary.update(policy.trial_info())
+    summary.update(policy.trial_info(t_contact_s=summary.get("t_c", math.nan)))
     if "phase_pred" in signals:
         summary.update(online_metrics(signals, summary))
     return TrialResult(spec, status, error, summary, signals)

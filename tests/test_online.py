@@ -141,9 +141,9 @@ def test_latency_delays_the_outputs_not_the_onset(models_dir):
     assert math.isnan(late.progress_est[589])  # Driving reaches the controller at 590
 
 
-def test_the_reported_adaptation_is_the_one_before_the_detected_contact(models_dir):
-    """A return to Tool-Attachment after the detected Contact, then Driving again, keeps the adaptation that led into
-    Contact in the report (the control state starts afresh)."""
+def test_the_reported_adaptation_is_the_one_in_effect_at_contact(models_dir):
+    """The report's t_adapt is the adaptation in effect when Contact (the protocol's) began: not undone by a later
+    return to Tool-Attachment after Contact, and not an earlier one that a false Driving episode undid."""
 
     def after_contact(k):
         return 0 if k < 200 else 1 if k < 500 else 2 if k < 1500 else 3 if k < 1800 else 1 if k < 2100 else 2
@@ -154,16 +154,46 @@ def test_the_reported_adaptation_is_the_one_before_the_detected_contact(models_d
     b = np.array(_run(c3, 2600))
     assert b[2000] == levels.med_ns_per_m
     assert b[2599] == levels.high_ns_per_m  # adapted again in the new episode
-    assert c3.trial_info()["t_adapt"] == pytest.approx(1300 * 0.002)
+    assert c3.trial_info(t_contact_s=1500 * 0.002)["t_adapt"] == pytest.approx(1300 * 0.002)
+    assert c3.t_adapt == pytest.approx(2151 * 0.002)  # the control state: voted Driving at 2150, estimated at 2151
+
+    def false_then_real(k):
+        # Driving adapts at once, a flicker to Contact, Driving, then Tool-Attachment (a false episode); then the
+        # real Driving, adapting at 1700, and Contact from 2000.
+        if k < 200:
+            return 1
+        if k < 400 or 500 <= k < 700 or 1000 <= k < 2000:
+            return 2
+        return 3 if k < 500 or k >= 2000 else 1
+
+    c3 = OnlinePolicy("C3", OnlineModels.load(models_dir))
+    _script(c3, false_then_real, lambda k: 0.9 if k < 700 or k >= 1700 else 0.1)
+    _run(c3, 2400)
+    assert len(c3.adaptations) == 2
+    assert c3.trial_info(t_contact_s=2000 * 0.002)["t_adapt"] == pytest.approx(1700 * 0.002)
 
 
 def test_a_trial_longer_than_the_buffers(models_dir):
-    policy = OnlinePolicy("C2", OnlineModels.load(models_dir), OnlineConfig(max_steps=300))
-    _script(policy, phases)
-    _run(policy, 2000)
-    assert policy.signals(2000)["phase_pred"][1999] == 3
-    switch = np.flatnonzero(np.diff(policy.phase_pred[:2000])) + 1
+    """Buffers of 300 steps grow during a 2000-step trial and hold what buffers of the default size hold."""
+    models = OnlineModels.load(models_dir)
+    runs = []
+    for max_steps in (300, 40_000):
+        policy = OnlinePolicy("C3", models, OnlineConfig(max_steps=max_steps))
+        _script(policy, phases, lambda k: (k - 550) / 1000)
+        policy.reset(DampingLevels())
+        gen = np.random.default_rng(3)
+        row = np.zeros(len(SIGNAL_COLUMNS))
+        for k in range(2000):
+            row[5:8] = gen.normal(0, 0.05, 3)
+            policy.update(k * 0.002, row, Cues())
+        runs.append(policy)
+    small, large = runs
+    for name in ("_det", "_est", "_vel", "phase_pred", "progress_est"):
+        np.testing.assert_array_equal(getattr(small, name)[:2000], getattr(large, name)[:2000])
+    switch = np.flatnonzero(np.diff(small.phase_pred[:2000])) + 1
     np.testing.assert_array_equal(switch, [250, 550, 1550])
+    with pytest.raises(ConfigError):
+        OnlineConfig(max_steps=0)
 
 
 def test_numba_and_torch_backends_agree(models_dir, rng):
@@ -218,12 +248,14 @@ def test_missing_corrupt_and_mismatched_models(models_dir, tmp_path):
         load_model(bad, "detector", task="subtask", window=DETECTOR_WINDOW)
 
 
-def test_online_windows_match_the_training_windows(models_dir):
-    """The policy's estimator window at a step equals features.windows on the same (normalized) data."""
+@pytest.mark.parametrize("latency_steps", [0, 40])
+def test_online_windows_match_the_training_windows(models_dir, latency_steps):
+    """The policy's estimator window at a step equals features.windows on the same (normalized) data, from the
+    detected onset (step 550, whatever the latency of the outputs)."""
     from phri_sim.learning.features import estimator_features, windows
 
     models = OnlineModels.load(models_dir)
-    policy = OnlinePolicy("C2", models)
+    policy = OnlinePolicy("C2", models, OnlineConfig(latency_steps=latency_steps))
     _script(policy, phases)
     gen = np.random.default_rng(2)
     rows = np.zeros((1200, len(SIGNAL_COLUMNS)))
@@ -237,7 +269,7 @@ def test_online_windows_match_the_training_windows(models_dir):
 
     feats = estimator_features(pd.DataFrame(rows, columns=list(SIGNAL_COLUMNS)))
     norm = models.estimator.normalizer
-    onset = policy._onset
+    onset = 550
     for k in (onset + 5, onset + 300, 1100):
         expected = windows(norm(feats), np.array([k]), ESTIMATOR_WINDOW, onset)[0]
         np.testing.assert_allclose(seen[k], expected, rtol=1e-5, atol=1e-5)
