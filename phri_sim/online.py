@@ -171,7 +171,6 @@ class OnlinePolicy(DampingPolicy):
         self._phase_in = 0
         self._estimate_in = math.nan
         self._in_driving = False
-        self._adapted_at: float | None = None  # b_high since then, by the estimator (None: not adapted)
         self.adaptations: list[list[float]] = []  # [start, end] in [s] of each adaptation; end NaN while in effect
         self.inference_s = {"detector": 0.0, "estimator": 0.0}
         self.inferences = {"detector": 0, "estimator": 0}
@@ -227,9 +226,8 @@ class OnlinePolicy(DampingPolicy):
             self._in_driving = True
         elif self._phase_in < 2 and self._in_driving:
             self._in_driving = False
-            if self._adapted_at is not None:  # the false episode's adaptation goes with it
+            if self.t_adapt is not None:  # the false episode's adaptation goes with it
                 self.adaptations[-1][1] = t
-                self._adapted_at = None
         self.phase_pred[k] = self._phase_in
         self.progress_est[k] = self._estimate_in
         self._k = k + 1
@@ -275,11 +273,10 @@ class OnlinePolicy(DampingPolicy):
             return levels.high_ns_per_m
         if phase == 2:
             if self.name == "C3" and (
-                self._adapted_at is not None
+                self.t_adapt is not None
                 or (math.isfinite(self._estimate_in) and self._estimate_in >= self.config.adaptation_threshold)
             ):
-                if self._adapted_at is None:
-                    self._adapted_at = t
+                if self.t_adapt is None:
                     self.adaptations.append([t, math.nan])
                 return levels.high_ns_per_m
             return levels.low_ns_per_m
@@ -291,8 +288,11 @@ class OnlinePolicy(DampingPolicy):
 
     @property
     def t_adapt(self) -> float | None:
-        """Start of the adaptation in effect now in [s] (None: not adapted, or that adaptation was undone)."""
-        return self._adapted_at
+        """Start of the adaptation in effect now in [s] (None: not adapted, or that adaptation was undone): the
+        control state, read from :attr:`adaptations`."""
+        if self.adaptations and math.isnan(self.adaptations[-1][1]):
+            return self.adaptations[-1][0]
+        return None
 
     def adaptation_at(self, t_contact_s: float) -> float:
         """The C3 adaptation that counts for a Contact at ``t_contact_s`` [s]: the one in effect then (started

@@ -45,6 +45,9 @@ ONLINE_METRICS = {
 }
 """The online models' metrics per trial, compared between controllers as the paper's Fig. resultsExpB does."""
 
+COMPARED_METRICS = {**METRICS, **ONLINE_METRICS}
+"""Every per-trial metric of the controllers' table and paired tests."""
+
 
 def total_confusion(trials: pd.DataFrame) -> np.ndarray:
     """The 4 x 4 confusion counts (rows: true subtask, columns: detected) summed over the completed trials."""
@@ -243,7 +246,7 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
         "|---|" + "---|" * len(controllers),
     ]
     stats = {}
-    for metric, label in {**METRICS, **ONLINE_METRICS}.items():
+    for metric, label in COMPARED_METRICS.items():
         cells = []
         for c in controllers:
             q25, q50, q75 = median_iqr(ok.loc[ok.controller == c, metric])
@@ -259,7 +262,7 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     if len(controllers) >= 2:
         ok["unit"] = pair_units(ok)
         tests = []
-        for metric in {**METRICS, **ONLINE_METRICS}:
+        for metric in COMPARED_METRICS:
             wide = long_to_wide(ok, "unit", "controller", metric)
             t = pairwise_wilcoxon(wide, alpha=0.001)
             t.insert(0, "metric", metric)

@@ -120,7 +120,8 @@ def _write_rerun(args, out: Path, experiment, folder: str, quick: bool) -> None:
     if ids is None:
         ids = list(run.ok_trials.trial_id[: int(args.rerun_trials)])
     else:
-        ids = [i for i in ids if i in set(run.trials.trial_id)]  # in the quick chain, this experiment's ones
+        here = set(run.trials.trial_id)
+        ids = [i for i in ids if i in here]  # in the quick chain, this experiment's ones
         failed = [i for i in ids if i not in ok]
         if failed:
             print(f"Rerun recording: trials {failed} failed and have no signals; left out")
