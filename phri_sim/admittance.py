@@ -33,6 +33,11 @@ class DampingLevels:
             value = getattr(self, name)
             if not (math.isfinite(value) and 1.0 <= value <= 10_000.0):
                 raise ConfigError(f"{name}={value} must be in [1, 10000] Ns/m")
+        if not (self.low_ns_per_m <= self.med_ns_per_m <= self.high_ns_per_m):
+            raise ConfigError(
+                f"damping levels must be ordered low <= med <= high, got {self.low_ns_per_m:g}, "
+                f"{self.med_ns_per_m:g}, {self.high_ns_per_m:g} Ns/m"
+            )
 
 
 def zoh_coefficients(mass_kg: float, damping_ns_per_m: float, dt_s: float) -> tuple[float, float]:

@@ -7,7 +7,7 @@ timings on shared machines are noisy. Not a test: nothing here passes or fails.
 
 from __future__ import annotations
 
-import argparse
+import math
 import os
 import sys
 import time
@@ -16,6 +16,8 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
+from phri_sim._cli import OneLineParser
+from phri_sim.errors import PhriSimError
 from phri_sim.scene import SceneConditions, build_model
 from phri_sim.testbed import CONTROL_PERIOD_S, Testbed, TestbedConfig
 
@@ -75,16 +77,18 @@ def bench_scripted_loop(steps: int, repeats: int) -> float:
 
 
 def _online_models(models: str | None):
-    """The trained models if there are some, else untrained networks of the same architectures (same arithmetic)."""
+    """The models of ``models``, else the trained ones if there are some, else untrained networks of the same
+    architectures (same arithmetic); with the source in words."""
     from pathlib import Path
 
     from phri_sim.online import OnlineModels
 
-    for folder in ([models] if models else []) + ["runs/A/models", "runs/A-quick/models"]:
-        if folder and (Path(folder) / "detector.json").is_file():
+    if models is not None:
+        # The folder asked for or an error with the reason, never a fallback to other models.
+        return OnlineModels.load(models), models
+    for folder in ("runs/A/models", "runs/A-quick/models"):
+        if (Path(folder) / "detector.json").is_file():
             return OnlineModels.load(folder), folder
-    if models:
-        return OnlineModels.load(models), models  # raises with the reason
     import tempfile
 
     import torch
@@ -116,8 +120,9 @@ def _online_models(models: str | None):
     return OnlineModels.load(folder), "untrained networks of the deployed architectures"
 
 
-def bench_online(models: str | None, repeats: int) -> dict:
-    """The C3 loop of Experiment B: a full trial with the virtual subject and both models online."""
+def bench_online(loaded, source: str, repeats: int) -> dict:
+    """The C3 loop of Experiment B: a full trial with the virtual subject and both models online (``loaded``, the
+    :class:`~phri_sim.online.OnlineModels` from ``source``)."""
     import numpy as np
 
     from phri_sim.experiments import load_experiment
@@ -125,7 +130,6 @@ def bench_online(models: str | None, repeats: int) -> dict:
     from phri_sim.subjects import load_subjects
     from phri_sim.trial import run_trial
 
-    loaded, source = _online_models(models)
     spec = next(s for s in load_experiment("B").trials(0) if s.controller == "C3")
     subject = load_subjects()[spec.subject]
     out = {"models": source}
@@ -161,20 +165,43 @@ def bench_online(models: str | None, repeats: int) -> dict:
     return out
 
 
+MAX_SECONDS = 600.0
+"""The longest ``--seconds`` accepted (simulated seconds per measurement)."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m phri_sim.bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per measurement (default 10)")
+    parser = OneLineParser(prog="python -m phri_sim.bench", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--seconds",
+        type=float,
+        default=10.0,
+        help=f"simulated seconds per measurement, at most {MAX_SECONDS:g} (default 10)",
+    )
     parser.add_argument("--repeats", type=int, default=3, help="repetitions; the best is reported (default 3)")
     parser.add_argument(
         "--models",
         type=str,
         default=None,
-        help="trained models for the online loop (default runs/A/models, else untrained networks)",
+        help="trained models for the online loop (default runs/A/models, runs/A-quick/models, else untrained networks)",
     )
     parser.add_argument("--skip-online", action="store_true", help="only the physics and scripted-force loop")
     args = parser.parse_args(argv)
-    if args.seconds <= 0 or args.repeats < 1:
-        parser.error("--seconds must be positive and --repeats at least 1")
+    if not (math.isfinite(args.seconds) and 0 < args.seconds <= MAX_SECONDS):
+        parser.error(f"--seconds must be positive and at most {MAX_SECONDS:g}, not {args.seconds:g}")
+    if args.repeats < 1:
+        parser.error("--repeats must be at least 1")
+    if args.skip_online and args.models is not None:
+        parser.error("--models is for the online loop, which --skip-online leaves out")
+    try:
+        return _bench(args)
+    except PhriSimError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _bench(args) -> int:
+    # The models first: a bad --models fails at once, not after the physics benchmark.
+    online_models = None if args.skip_online else _online_models(args.models)
     steps = max(1, round(args.seconds / CONTROL_PERIOD_S))
     pinned = _pin_to_one_core()
     # Compile the numba kernels before timing.
@@ -193,8 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  real-time factor, physics alone  {CONTROL_PERIOD_S / physics_per_control:8.1f} x")
     print(f"  real-time factor, scripted loop  {CONTROL_PERIOD_S / loop_s:8.1f} x   (target >= 50 x)")
     sys.stdout.flush()
-    if not args.skip_online:
-        online = bench_online(args.models, args.repeats)
+    if online_models is not None:
+        online = bench_online(*online_models, args.repeats)
         print(f"online pipeline (Experiment B trial, virtual subject; models: {online['models']})")
         for key in (
             "detector (LSTM), numba",

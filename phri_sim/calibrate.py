@@ -8,12 +8,12 @@ per subject. See ``operators/README.md`` for how the subjects' parameters were c
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
 import pandas as pd
 
+from phri_sim._cli import OneLineParser
 from phri_sim.driving_stats import calibration_table, driving_trial_stats, format_calibration
 from phri_sim.errors import PhriSimError
 from phri_sim.experiments import load_experiment
@@ -80,7 +80,7 @@ def calibrate(
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m phri_sim.calibrate", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="python -m phri_sim.calibrate", description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=1, help="repetitions per condition (default 1)")
     parser.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     parser.add_argument("--workers", type=int, default=None, help=f"processes (default {default_workers()})")
@@ -89,13 +89,21 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.reps < 1 or (args.workers is not None and args.workers < 1):
         parser.error("--reps and --workers must be at least 1")
+    subjects = None
+    if args.subjects is not None:
+        # "--subjects ," or "" must not be read as a subject named "" (nor fall back to all subjects)
+        subjects = [name.strip() for name in args.subjects.split(",") if name.strip()]
+        if not subjects:
+            parser.error(f"--subjects {args.subjects!r} names no subject: give comma-separated names, e.g. S1,S2")
+        if len(set(subjects)) < len(subjects):
+            parser.error(f"--subjects {args.subjects!r} names a subject twice")
     try:
         targets, per, counts = calibrate(
             "A",
             args.reps,
             args.seed,
             args.workers,
-            args.subjects.split(",") if args.subjects else None,
+            subjects,
             progress=not args.no_progress,
         )
     except PhriSimError as exc:

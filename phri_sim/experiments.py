@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -54,6 +55,7 @@ _KEYS = {
     "quick",
     "spindle",
 }
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 _QUICK_KEYS = {"lp_cm", "corners", "iod", "repetitions", "subjects", "controllers"}
 
 
@@ -152,6 +154,12 @@ class ExperimentDef:
 
     def __post_init__(self) -> None:
         where = f"experiment {self.name!r}"
+        # The name starts every trial id, which names a file in the run's signals/ folder.
+        if not (isinstance(self.name, str) and _NAME.fullmatch(self.name)):
+            raise ConfigError(
+                f"{where}: name must be letters, digits, '_', '-' or '.', and start with a letter, digit or '_' "
+                "(it starts every trial id)"
+            )
         if self.workpiece not in ("spring", "drill"):
             raise ConfigError(f"{where}: workpiece must be 'spring' or 'drill', not {self.workpiece!r}")
         if self.workpiece != "drill" and self.spindle != SpindleConfig():
@@ -170,7 +178,9 @@ class ExperimentDef:
         bad = [c for c in self.controllers if c not in CONTROLLERS]
         if bad or not self.controllers:
             raise ConfigError(f"{where}: controllers must be a non-empty list of {CONTROLLERS}, got {bad}")
-        if not (isinstance(self.repetitions, int) and 1 <= self.repetitions <= 100):
+        if isinstance(self.repetitions, bool) or not (
+            isinstance(self.repetitions, int) and 1 <= self.repetitions <= 100
+        ):
             raise ConfigError(f"{where}: repetitions must be an integer in [1, 100]")
         if not self.subjects or not all(isinstance(s, str) and s for s in self.subjects):
             raise ConfigError(f"{where}: subjects must be a non-empty list of names")
@@ -179,6 +189,10 @@ class ExperimentDef:
                 w = 100.0 * target_diameter_m(lp / 100.0, iod)
                 if not (0.1 <= w <= 10.0):
                     raise ConfigError(f"{where}: L_p = {lp} cm with IoD {iod} gives an unusable target of {w:.3g} cm")
+        for key in ("lp_cm", "corners", "iod", "subjects", "controllers"):
+            values = getattr(self, key)
+            if len(set(values)) != len(values):
+                raise ConfigError(f"{where}: {key} lists a value twice (two trials would share one id)")
 
     def quick(self) -> ExperimentDef:
         """The small representative subset run by ``--quick``."""
@@ -244,8 +258,8 @@ def load_experiment(name_or_path: str | Path) -> ExperimentDef:
     try:
         with path.open("rb") as f:
             doc = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: malformed TOML: {exc}") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: malformed TOML: {exc}") from None
     unknown = set(doc) - _KEYS
     if unknown:
         raise ConfigError(f"{path}: unknown keys: {', '.join(sorted(unknown))}")
@@ -260,9 +274,9 @@ def load_experiment(name_or_path: str | Path) -> ExperimentDef:
             _as_tuple(value, f"quick.{key}", path)
     square = doc["square_cm"]
     return ExperimentDef(
-        name=str(doc["name"]),
+        name=doc["name"],
         description=str(doc.get("description", "")),
-        workpiece=str(doc["workpiece"]),
+        workpiece=doc["workpiece"],
         lp_cm=_as_tuple(doc["lp_cm"], "lp_cm", path),
         square_cm=square if isinstance(square, int | float) and not isinstance(square, bool) else math.nan,
         corners=_as_tuple(doc["corners"], "corners", path),

@@ -37,7 +37,6 @@ Two studies beyond the paper, written when their runs are given:
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -49,6 +48,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from phri_sim import plotting
+from phri_sim._cli import OneLineParser
 from phri_sim.data import Run, load_run
 from phri_sim.drilling import SPINDLE_SWITCH_ON
 from phri_sim.errors import DatasetError
@@ -74,6 +74,9 @@ FIGURE_NAMES: tuple[str, ...] = (
 STUDY_FIGURE_NAMES: tuple[str, ...] = ("B_update_rates", "B_latencies", "C_spindle_variants")
 """The studies' figures, written when ``--b-rates``, ``--b-latencies`` and ``--c-variant`` are given."""
 
+DPI_RANGE: tuple[int, int] = (30, 600)
+"""The resolutions ``--dpi`` accepts."""
+
 
 def _load(path: Path | None, name: str, note: Callable[[str], None]) -> Run | None:
     if path is None:
@@ -83,6 +86,22 @@ def _load(path: Path | None, name: str, note: Callable[[str], None]) -> Run | No
     except DatasetError as exc:
         note(f"skipping Experiment {name}: {exc}")
         return None
+
+
+def _online(run: Run) -> Run:
+    """``run``, checked to hold what the online figures show (else they would be empty 'accuracy nan' panels): the
+    detector's confusion counts, and signals that can be read for the estimator's panel."""
+    from phri_sim.online_report import total_confusion, trial_progress_pairs
+
+    if total_confusion(run.trials).sum() == 0:
+        raise DatasetError(f"{run.path} has no online detections: not a run of Experiment B or C")
+    for trial_id in run.ok_trials.trial_id:
+        try:
+            trial_progress_pairs(run, trial_id)
+            return run
+        except DatasetError:
+            continue
+    raise DatasetError(f"{run.path}: no completed trial has readable signals")
 
 
 def _spindle_label(run: Run) -> str:
@@ -113,20 +132,26 @@ def _figures(
             for task, name in (("subtask", "A_cv_detectors"), ("tau", "A_cv_tau"), ("lambda", "A_cv_lambda")):
                 yield name, lambda task=task: plotting.plot_cv_boxes(cv, task)
     if b is not None:
-        yield "B_cm_regression", lambda: plotting.plot_cm_regression(b)
+        yield "B_cm_regression", lambda: plotting.plot_cm_regression(_online(b))
         yield "B_metrics", lambda: plotting.plot_online_metrics(b.trials)
         yield "B_contact_oscillations", lambda: plotting.plot_contact_oscillations(b)
         yield "B_adaptation", lambda: plotting.plot_adaptation(b)
     if c is not None:
         runs = {"Experiment B": b, "Experiment C": c} if b is not None else {"Experiment C": c}
-        yield "C_vs_B_cm_regression", lambda: plotting.plot_cm_regression_compare(runs)
+        yield (
+            "C_vs_B_cm_regression",
+            lambda: plotting.plot_cm_regression_compare({label: _online(run) for label, run in runs.items()}),
+        )
     if b_rates:
         yield "B_update_rates", lambda: plotting.plot_update_rate_study(b_rates)
     if b_latencies:
         yield "B_latencies", lambda: plotting.plot_latency_study(b_latencies)
     if c is not None and c_variant is not None:
         pair = {f"C, {_spindle_label(c)}": c, f"C variant, {_spindle_label(c_variant)}": c_variant}
-        yield "C_spindle_variants", lambda: plotting.plot_cm_regression_compare(pair)
+        yield (
+            "C_spindle_variants",
+            lambda: plotting.plot_cm_regression_compare({label: _online(run) for label, run in pair.items()}),
+        )
 
 
 def write_figures(
@@ -179,14 +204,19 @@ def write_figures(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="python -m phri_sim.figures", description="Regenerate the README's main figures as PNG files."
     )
     p.add_argument("--a", type=Path, default=Path("runs/A-quick"), help="Experiment A run (default runs/A-quick)")
     p.add_argument("--b", type=Path, default=Path("runs/B-quick"), help="Experiment B run (default runs/B-quick)")
     p.add_argument("--c", type=Path, default=Path("runs/C-quick"), help="Experiment C run (default runs/C-quick)")
     p.add_argument("--out", type=Path, default=Path("docs/figures"), help="output folder (default docs/figures)")
-    p.add_argument("--dpi", type=int, default=100, help="resolution of the PNG files (default 100)")
+    p.add_argument(
+        "--dpi",
+        type=int,
+        default=100,
+        help=f"resolution of the PNG files, {DPI_RANGE[0]} to {DPI_RANGE[1]} (default 100)",
+    )
     p.add_argument(
         "--b-rates", type=Path, nargs="+", default=[], metavar="DIR", help="runs of B at several model update rates"
     )
@@ -200,8 +230,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--c-variant", type=Path, default=None, metavar="DIR", help="a run of a variant of C")
     args = p.parse_args(argv)
-    if args.dpi < 10:
-        p.error("--dpi must be at least 10")
+    if not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:  # a huge one renders gigapixel images (MemoryError)
+        p.error(f"--dpi must be in [{DPI_RANGE[0]}, {DPI_RANGE[1]}], not {args.dpi}")
+    if args.out.exists() and not args.out.is_dir():
+        p.error(f"--out {args.out} is a file, not a folder")
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)  # now, not after the runs are read
+    except OSError as exc:
+        p.error(f"--out {args.out}: cannot create the folder ({exc.strerror or exc})")
     written = write_figures(
         args.a,
         args.b,

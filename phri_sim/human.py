@@ -26,7 +26,8 @@ What it does, in order (see ``operators/README.md`` for the numbers and why):
   beyond 4 mm, with a feed-forward force from an internal model of the workpiece's stiffness that adapts to what it
   feels. Pressing outside the circle (no progress bar, whether the touch landed outside or the tip slid out) is
   noticed after a while and corrected: the subject backs off, re-aims and approaches again (counted per trial).
-* **Retract.** After the RETRACT cue and a reaction time, the subject pulls the tool back.
+* **Retract.** After the RETRACT cue and a reaction time, the subject pulls the tool back. (The protocol ends a
+  trial at that cue, as the paper's subtasks end with Contact, so no recorded trial reaches this mode.)
 
 Noise on every force: signal-dependent (a share of the force), physiological tremor (band-limited 8-12 Hz) and slow
 drift (Ornstein-Uhlenbeck), all drawn per trial from the subject's random generator.
@@ -91,6 +92,18 @@ class TaskGeometry:
     iod: float
     normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
+    def __post_init__(self) -> None:
+        for name in ("home_m", "target_center_m", "normal"):
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.shape != (3,) or not np.isfinite(value).all():
+                raise ConfigError(f"{name} must be three finite numbers, got {getattr(self, name)!r}")
+        if not math.isclose(float(np.linalg.norm(self.normal)), 1.0, abs_tol=1e-6):
+            raise ConfigError(f"normal must be a unit vector, got {self.normal!r}")
+        if not (math.isfinite(self.target_diameter_m) and self.target_diameter_m > 0.0):
+            raise ConfigError(f"target_diameter_m must be positive, got {self.target_diameter_m!r}")
+        if not (math.isfinite(self.iod) and self.iod > 0.0):
+            raise ConfigError(f"iod must be positive, got {self.iod!r}")
+
 
 @dataclass(frozen=True)
 class TrialContext:
@@ -114,6 +127,10 @@ class TrialContext:
             raise ConfigError("expected_driving_damping_ns_per_m must be in [10, 5000] Ns/m")
         if not (0.0005 <= self.depth_target_m <= 0.02):
             raise ConfigError("depth_target_m must be in [0.5, 20] mm")
+        if not (0.0005 <= self.dt_s <= 0.02):
+            raise ConfigError(f"dt_s must be in [0.5, 20] ms (the testbed's control periods), got {self.dt_s!r}")
+        if not (math.isfinite(self.max_duration_s) and self.max_duration_s > 0.0):
+            raise ConfigError(f"max_duration_s must be positive, got {self.max_duration_s!r}")
 
 
 def _min_jerk(s: np.ndarray) -> np.ndarray:
@@ -322,6 +339,7 @@ class VirtualSubject:
         self._retract_s = 0.0
         self._last_replan_s = -math.inf
         self._left_surface = True
+        self._off_surface_since_s = math.inf  # since when the tip has been out of contact [s]
         self._aligning = False
         self._plan_clock = 0.0
         self._b_slow = context.expected_driving_damping_ns_per_m
@@ -489,8 +507,14 @@ class VirtualSubject:
             mode = self.mode
 
         if mode in (Mode.DRIVING, Mode.REAIMING):
-            if not contact:
-                self._left_surface = True
+            # A new touch needs the tip to have left the surface first, out of contact for as long as it takes to
+            # perceive a touch: contact chatter while backing off (a step or two out of contact) is not a new touch.
+            if contact:
+                self._off_surface_since_s = math.inf
+            else:
+                self._off_surface_since_s = min(self._off_surface_since_s, t)
+                if t - self._off_surface_since_s >= par.contact_perception_s:
+                    self._left_surface = True
             if contact and self._touch_s is None and self._left_surface:
                 self._touch_s = t
                 self._touch_at = p_now.copy()
@@ -529,7 +553,7 @@ class VirtualSubject:
             if lag > par.replan_lag_m and self.n_replans < 3 and t - self._last_replan_s > 0.5:
                 # Too far behind: re-plan from here, slower, taking the damping felt so far into account.
                 remaining = max(plan.nominal_end_s - (plan.t0 + self._plan_clock), 0.5)
-                felt = max(self._hs[_S_BHAT], 50.0) / self.context.expected_driving_damping_ns_per_m
+                felt = max(self._hs[_S_BHAT], 50.0) / plan.damping_ref_ns_per_m  # against what the plan assumed
                 self._replan(t, p_now, self._aim, 1.3 * remaining * max(1.0, felt) ** par.damping_slowdown_exponent)
                 self.n_replans += 1
                 plan = self._plan
@@ -573,10 +597,13 @@ class VirtualSubject:
         self.n_reaims += 1
         self._touch_s = None
         self._left_surface = False
+        self._off_surface_since_s = math.inf
         self._aim = self._draw_aim(0.5 * self.params.aim_scatter)
         backoff = p_now - self._normal * 0.006
-        duration = 1.2 + 0.4 * self.task.iod / 5.0
-        plan = self._make_plan(t, backoff, duration, 0, self._aim)
+        # Planned for the damping the subject estimates now, by the same law as the reach (as _start_driving does).
+        b_felt = float(self._hs[_S_BHAT])
+        duration = (1.2 + 0.4 * self.task.iod / 5.0) * self.params.damping_slowdown(b_felt)
+        plan = self._make_plan(t, backoff, duration, 0, self._aim, b_felt)
         # The plan starts at the back-off point; reach it from where the tool is within the first 0.4 s.
         blend = _beta_profile(plan.t0 + np.arange(plan.pos.shape[0]) * self.dt, plan.t0, 0.4)
         plan.pos = plan.pos + np.outer(1.0 - blend, p_now - backoff)

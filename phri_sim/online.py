@@ -33,7 +33,7 @@ from phri_sim.errors import ConfigError, ModelFileError
 from phri_sim.human import Cues
 from phri_sim.learning.artifacts import LoadedModel, load_model
 from phri_sim.learning.fast_inference import fast_network
-from phri_sim.learning.features import ACCEL_LAG_STEPS, DETECTOR_WINDOW, ESTIMATOR_WINDOW
+from phri_sim.learning.features import ACCEL_LAG_STEPS, DETECTOR_WINDOW, ESTIMATOR_WINDOW, SAMPLE_PERIOD_S
 from phri_sim.metrics import SUBTASK_NAMES
 from phri_sim.policies import DampingPolicy
 
@@ -176,6 +176,16 @@ class OnlinePolicy(DampingPolicy):
         self.inferences = {"detector": 0, "estimator": 0}
         return self.config.fixed_damping_ns_per_m if self.name == "C1" else levels.med_ns_per_m
 
+    def _check_period(self, k: int, t: float) -> None:
+        """The models' windows count 2 ms steps: refuse a testbed that runs at another control period."""
+        if k == 0:
+            self._t0 = t
+        elif not math.isclose(t - self._t0, SAMPLE_PERIOD_S, rel_tol=1e-6):
+            raise ConfigError(
+                f"the learned controllers run at the models' {1000 * SAMPLE_PERIOD_S:g} ms period; the testbed steps "
+                f"every {1000 * (t - self._t0):g} ms"
+            )
+
     def _allocate(self, n: int, keep: int = 0) -> None:
         """Size the per-step buffers to ``n`` steps, keeping the first ``keep`` steps' contents."""
         k = keep
@@ -190,11 +200,13 @@ class OnlinePolicy(DampingPolicy):
         k = self._k
         if k >= len(self._det):
             self._allocate(2 * len(self._det), keep=k)  # a trial longer than max_steps: grow rather than fail
+        if k <= 1:
+            self._check_period(k, t)
         v = row[_V]
         self._vel[k] = v
         self._det[k] = (math.sqrt(float(v @ v)), float(np.linalg.norm(row[_FINT])), float(np.linalg.norm(row[_FH])))
         lag = ACCEL_LAG_STEPS
-        acc = float(np.linalg.norm(v - self._vel[k - lag])) / (lag * 0.002) if k >= lag else 0.0
+        acc = float(np.linalg.norm(v - self._vel[k - lag])) / (lag * SAMPLE_PERIOD_S) if k >= lag else 0.0
         self._est[k] = (self._det[k, 0], acc)
         cfg = self.config
         # The models' side: detector, voting buffer and estimator on the data up to this step.

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import socket
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -17,11 +18,42 @@ from tqdm import tqdm
 
 from phri_sim.errors import ConfigError
 
-__all__ = ["BACKENDS", "default_workers", "imap_unordered"]
+__all__ = ["BACKENDS", "check_backend", "default_workers", "imap_unordered"]
 
 T = TypeVar("T")
 R = TypeVar("R")
 BACKENDS = ("local", "ray")
+
+
+def check_backend(backend: str, address: str | None = None, timeout_s: float = 5.0) -> None:
+    """Refuse a backend that cannot run, before a caller deletes or writes anything for it.
+
+    Args:
+        backend: ``"local"`` or ``"ray"``.
+        address: A Ray cluster's ``host:port`` (or ``ray://host:port``); None or ``auto`` for Ray's own choice.
+        timeout_s: How long to wait for the cluster's port to answer, in [s].
+
+    Raises:
+        ConfigError: Unknown backend, Ray not installed, or the cluster's port does not answer.
+    """
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
+    if backend != "ray":
+        return
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        raise ConfigError("the ray backend needs Ray: pip install 'phri-sim[ray]' (or pip install ray)") from None
+    if address in (None, "", "auto", "local"):
+        return
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        raise ConfigError(f"--address {address!r}: expected host:port (or ray://host:port)")
+    # ray.init would retry an unreachable cluster for minutes; a plain connection answers in seconds.
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ConfigError(f"cannot reach the Ray cluster at {address}: {exc.strerror or exc}") from None
 
 
 def default_workers() -> int:

@@ -158,7 +158,11 @@ class TrialProtocol:
             cues.retract_s = t
             self.done = True
         if not self.done and t >= cfg.max_duration_s:
-            self.failure = f"timeout: no {Phase(min(self.phase + 1, 3)).name.lower()} within {cfg.max_duration_s:g} s"
+            if self.phase == Phase.CONTACT:
+                what = f"the target depth of {1000 * cfg.depth_target_m:g} mm not reached"
+            else:
+                what = f"no {Phase(self.phase + 1).name.lower().replace('_', '-')}"
+            self.failure = f"timeout: {what} within {cfg.max_duration_s:g} s"
             self.done = True
         return self.phase
 

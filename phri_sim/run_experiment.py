@@ -18,23 +18,19 @@ import argparse
 import sys
 from pathlib import Path
 
+from phri_sim._cli import OneLineParser
 from phri_sim.errors import PhriSimError
-from phri_sim.experiments import load_experiment
+from phri_sim.experiments import ExperimentDef, load_experiment
 from phri_sim.parallel import BACKENDS, default_workers
 from phri_sim.paths import experiments_dir
 from phri_sim.report import collection_summary, update_summary
-from phri_sim.runner import CollectionOptions, collect
+from phri_sim.runner import CollectionOptions, check_same_run, collect
 
 __all__ = ["main"]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit code 2
-        self.exit(2, f"error: {message} (see --help)\n")
-
-
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m phri_sim.run_experiment", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="python -m phri_sim.run_experiment", description=__doc__.splitlines()[0])
     p.add_argument(
         "experiment",
         help="A, B, C, quick, another definition in experiments/ (C-spindle-go), or the path of a definition (.toml)",
@@ -102,6 +98,17 @@ def _check_rerun_trials(args, experiments) -> None:
         raise PhriSimError(f"--rerun-trials: unknown trial ids {unknown}")
 
 
+def _check_rerun_path(path: Path) -> None:
+    """Refuse a recording path that cannot be written, before the collection (not after it)."""
+    if path.is_dir():
+        raise PhriSimError(f"--rerun {path}: is a folder; give a file name such as trials.rrd")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise PhriSimError(f"--rerun {path}: {parent} is a file, not a folder")
+            return
+
+
 def _rerun_path(args, folder: str, quick: bool) -> Path:
     """``--rerun`` itself, or in the quick chain one recording per experiment beside it (rec-A-quick.rrd, ...)."""
     path = Path(args.rerun)
@@ -133,12 +140,13 @@ def _write_rerun(args, out: Path, experiment, folder: str, quick: bool) -> None:
     print(f"Rerun recording of {len(ids)} trials: {path} (open it with: rerun {path})")
 
 
-def run_collection(args, name: str, quick: bool, policy_factory=None) -> Path:
-    experiment = load_experiment(name)
-    if quick:
-        experiment = experiment.quick()
-    # The run folder is named after the definition's file (a variant of C named "C" must not land in runs/C).
-    folder = Path(str(name)).stem
+def _folder(name: str) -> str:
+    """The run folder's name: the definition's file name (a variant of C named "C" must not land in runs/C)."""
+    return Path(str(name)).stem
+
+
+def run_collection(args, experiment: ExperimentDef, folder: str, quick: bool, policy_factory=None) -> Path:
+    """Collect ``experiment`` (already reduced to its quick subset when ``quick``) into its run folder."""
     name = experiment.name
     out = args.out if args.out is not None else _default_out(folder, quick)
     options = CollectionOptions(
@@ -152,6 +160,7 @@ def run_collection(args, name: str, quick: bool, policy_factory=None) -> Path:
         policy_factory=policy_factory,
     )
     if args.skip_existing and (out / "trials.parquet").is_file():
+        check_same_run(out, experiment, options, quick)  # skipping must not pass another run off as this one
         print(f"Experiment {name}: collection exists in {out}, skipped (--skip-existing)")
         return out
     result = collect(experiment, out, options, quick=quick)
@@ -222,8 +231,27 @@ def run_learning(args, out: Path, quick: bool) -> None:
     )
 
 
-def run_online(args, name: str, quick: bool) -> Path:
-    """Experiment B or C: the models from A online; then the report section."""
+def _check_online_settings(args, out: Path) -> None:
+    """With ``--skip-existing``, refuse a run whose models ran at another update rate or latency than asked."""
+    import json
+
+    if not (args.skip_existing and (out / "trials.parquet").is_file() and (out / "summary.json").is_file()):
+        return
+    try:
+        summary = json.loads((out / "summary.json").read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise PhriSimError(f"{out / 'summary.json'}: not readable ({exc})") from None
+    online = summary.get("online", {}) if isinstance(summary, dict) else {}
+    stored = online.get("online_config", {}) if isinstance(online, dict) else {}
+    for key, asked in (("update_every_steps", args.update_every), ("latency_steps", args.latency_steps)):
+        if key in stored and stored[key] != asked:
+            raise PhriSimError(
+                f"{out} was run with {key} = {stored[key]}, not {asked}: give the same option, or another --out"
+            )
+
+
+def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Path:
+    """Experiment B or C (or a variant): the models from A online; then the report section."""
     from phri_sim.data import load_run
     from phri_sim.online import OnlineConfig, OnlineModels, OnlinePolicyFactory
     from phri_sim.online_report import online_section
@@ -231,8 +259,9 @@ def run_online(args, name: str, quick: bool) -> Path:
     models = args.models if args.models is not None else _default_out("A", quick) / "models"
     OnlineModels.load(models)  # fail early, with the reason and the command that makes them
     config = OnlineConfig(update_every_steps=args.update_every, latency_steps=args.latency_steps)
-    out = run_collection(args, name, quick, policy_factory=OnlinePolicyFactory(str(models), config))
-    title = load_experiment(name).name
+    _check_online_settings(args, args.out if args.out is not None else _default_out(folder, quick))
+    out = run_collection(args, experiment, folder, quick, policy_factory=OnlinePolicyFactory(str(models), config))
+    title = experiment.name
     section = online_section(load_run(out), title, args.update_every, args.latency_steps)
     section["models"] = str(models)
     section["online_config"] = {
@@ -266,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
         _parser().error(
             f"unknown experiment {args.experiment!r}: expected {', '.join(known)}, quick or a .toml definition"
         )
+    if not [s for s in args.rerun_trials.split(",") if s.strip()] or args.rerun_trials.strip() == "0":
+        _parser().error("--rerun-trials names no trial: give a number of trials (at least 1) or trial ids")
     if args.experiment == "quick" and args.out is not None:
         _parser().error("--out does not apply to quick: it writes runs/A-quick, runs/B-quick and runs/C-quick")
     try:
@@ -279,22 +310,31 @@ def main(argv: list[str] | None = None) -> int:
                     f"experiment {d.name}: controller 'rule' (Experiment A's hard-coded adaptation) cannot run "
                     "beside the learned controllers C2/C3; put it in a definition of its own"
                 )
+        online = args.experiment in ("quick", "B", "C") or any(set(d.controllers) & {"C2", "C3"} for d in definitions)
+        if not online and (args.models is not None or args.update_every != 1 or args.latency_steps != 0):
+            raise PhriSimError(
+                f"--models, --update-every and --latency-steps set the learned controllers (C2, C3), which "
+                f"{definitions[0].name} does not run"
+            )
         _check_rerun_trials(args, definitions)
+        if args.rerun is not None:
+            _check_rerun_path(Path(args.rerun))
+        # Each definition is read once, here; the stages get the parsed (and, for quick, reduced) experiment.
         if args.experiment == "quick":
-            out = run_collection(args, "A", True)
+            a, b, c = definitions
+            out = run_collection(args, a, "A", True)
             run_learning(args, out, True)
-            run_online(args, "B", True)
-            run_online(args, "C", True)
+            run_online(args, b, "B", True)
+            run_online(args, c, "C", True)
             print(f"Reports: {', '.join(str(_default_out(n, True) / 'report.md') for n in 'ABC')}")
-        elif args.experiment in ("B", "C"):
-            run_online(args, args.experiment, args.quick)
         elif args.experiment == "A":
-            out = run_collection(args, "A", args.quick)
+            out = run_collection(args, definitions[0], "A", args.quick)
             run_learning(args, out, args.quick)
-        elif set(definitions[0].controllers) & {"C2", "C3"}:
-            run_online(args, args.experiment, args.quick)  # a variant of B or C: the learned models online
+        elif args.experiment in ("B", "C") or set(definitions[0].controllers) & {"C2", "C3"}:
+            # B, C or a variant of them: the learned models online
+            run_online(args, definitions[0], _folder(args.experiment), args.quick)
         else:
-            run_collection(args, args.experiment, args.quick)
+            run_collection(args, definitions[0], _folder(args.experiment), args.quick)
     except PhriSimError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -24,13 +24,13 @@ from phri_sim.data import atomic_write_json, atomic_write_parquet, read_trial_su
 from phri_sim.driving_stats import driving_trial_stats
 from phri_sim.errors import DatasetError, PhriSimError
 from phri_sim.experiments import ExperimentDef, TrialSpec
-from phri_sim.parallel import imap_unordered
+from phri_sim.parallel import check_backend, imap_unordered
 from phri_sim.safety import SafetyLimits
 from phri_sim.subjects import SubjectParams, load_subjects
 from phri_sim.testbed import TestbedConfig
 from phri_sim.trial import run_trial
 
-__all__ = ["CollectionOptions", "CollectionResult", "collect"]
+__all__ = ["CollectionOptions", "CollectionResult", "check_same_run", "collect"]
 
 _NAN_STATS = {
     "driving_s": math.nan,
@@ -163,7 +163,48 @@ def _run_info(experiment: ExperimentDef, specs: list[TrialSpec], options: Collec
     }
 
 
+_SAME_RUN_KEYS = ("experiment", "quick", "seed", "trial_ids", "spindle")
+"""What must agree between a run in a folder and the one asked for, to resume or skip it."""
+
+
+def _check_folder(out: Path) -> None:
+    """Refuse an output path that is, or lies under, a file (before anything is deleted or written)."""
+    for path in (out, *out.parents):
+        if path.exists():
+            if not path.is_dir():
+                raise DatasetError(f"{out}: {path} is a file, not a folder; choose another --out")
+            return
+
+
+def _previous_run(run_json: Path) -> dict:
+    """The ``run.json`` of the run already in a folder."""
+    try:
+        previous = json.loads(run_json.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"{run_json} is not readable ({exc}); --overwrite starts the run over") from None
+    if not isinstance(previous, dict):
+        raise DatasetError(f"{run_json} is not a run description; --overwrite starts the run over")
+    return previous
+
+
+def check_same_run(out: Path, experiment: ExperimentDef, options: CollectionOptions, quick: bool) -> None:
+    """Refuse when the run in ``out`` is not the one these options would collect (another experiment, seed, ...).
+
+    Raises:
+        DatasetError: It differs, or its ``run.json`` is missing or unreadable.
+    """
+    info = _run_info(experiment, experiment.trials(options.seed), options, quick)
+    previous = _previous_run(out / "run.json")
+    for key in _SAME_RUN_KEYS:
+        if previous.get(key) != info[key]:
+            raise DatasetError(
+                f"{out} holds a different run ({key} differs); use the same options as that run, or choose another "
+                "--out"
+            )
+
+
 def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
+    _check_folder(out)
     run_json = out / "run.json"
     if run_json.exists():
         if options.overwrite:
@@ -177,8 +218,8 @@ def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
                 else:
                     target.unlink(missing_ok=True)
         elif options.resume:
-            previous = json.loads(run_json.read_text())
-            for key in ("experiment", "quick", "seed", "trial_ids", "spindle"):
+            previous = _previous_run(run_json)
+            for key in _SAME_RUN_KEYS:
                 if previous.get(key) != info[key]:
                     raise DatasetError(
                         f"{out} holds a different run ({key} differs); resume it with the same options, or choose "
@@ -208,6 +249,7 @@ def collect(
     if missing:
         raise PhriSimError(f"experiment {experiment.name} names unknown subjects: {', '.join(missing)}")
     info = _run_info(experiment, specs, options, quick)
+    check_backend(options.backend, options.address)  # a backend that cannot run must not cost the old run
     _prepare(out, info, options)
     signals_dir = out / "signals"
     done: dict[str, dict] = {}

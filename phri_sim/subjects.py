@@ -95,7 +95,7 @@ class SubjectParams:
         stiffness_adapt_s: Time constant with which that expectation follows what is felt.
     """
 
-    name: str = "population-mean"
+    name: str = "reference"
     rt_grab_s: float = 0.45
     reach_s: float = 0.7
     rt_go_s: float = 0.32
@@ -153,7 +153,8 @@ class SubjectParams:
             raise ConfigError("a subject needs a non-empty name")
         for field_name, (lo, hi) in _RANGES.items():
             value = getattr(self, field_name)
-            if not isinstance(value, int | float) or not math.isfinite(value) or not (lo <= value <= hi):
+            bad_type = isinstance(value, bool) or not isinstance(value, int | float)
+            if bad_type or not math.isfinite(value) or not (lo <= value <= hi):
                 raise ConfigError(f"subject {self.name!r}: {field_name}={value!r} is outside [{lo}, {hi}]")
         if self.approach_speed_small_mps > self.approach_speed_large_mps:
             raise ConfigError(
@@ -259,7 +260,8 @@ def _subject_from_table(name: str, table: dict, source: Path) -> SubjectParams:
 def load_subjects(path: str | Path | None = None) -> dict[str, SubjectParams]:
     """All named subjects of ``operators/subjects.toml`` (or ``path``), by name.
 
-    Parameters a subject does not list take the population mean.
+    Parameters a subject does not list take the defaults of :class:`SubjectParams` (the reference subject; not the
+    means of ``population.toml``, which summarize S1-S5).
     """
     source = Path(path) if path is not None else operators_dir() / "subjects.toml"
     doc = _read_toml(source)
@@ -343,16 +345,33 @@ def to_toml(params: SubjectParams, note: str = "") -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m phri_sim.subjects list | sample --seed N --names A,B``."""
-    import argparse
+    import re
     import sys
 
-    parser = argparse.ArgumentParser(prog="python -m phri_sim.subjects", description="List or sample virtual subjects.")
+    from phri_sim._cli import OneLineParser
+
+    parser = OneLineParser(prog="python -m phri_sim.subjects", description="List or sample virtual subjects.")
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="the named subjects and their main traits")
     sample = sub.add_parser("sample", help="draw new subjects from the population model; prints TOML")
-    sample.add_argument("--seed", type=int, required=True)
-    sample.add_argument("--names", type=str, required=True, help="comma-separated names of the new subjects")
+    sample.add_argument("--seed", type=int, required=True, help="seed of the draw (0 or more)")
+    sample.add_argument(
+        "--names", type=str, required=True, help="comma-separated names of the new subjects (letters, digits, _ and -)"
+    )
     args = parser.parse_args(argv)
+    names = []
+    if args.command == "sample":
+        if args.seed < 0:  # numpy refuses negative seeds
+            parser.error(f"--seed must be 0 or more, not {args.seed}")
+        names = [name.strip() for name in args.names.split(",")]
+        # Each name becomes a [subjects.<name>] header: a bare TOML key, or the output would not parse.
+        if "" in names:
+            parser.error(f"--names {args.names!r} has an empty name: give comma-separated names, e.g. S6,S7")
+        bad = [name for name in names if not re.fullmatch(r"[A-Za-z0-9_-]+", name)]
+        if bad:
+            parser.error(f"--names: names are letters, digits, _ and -, not {', '.join(map(repr, bad))}")
+        if len(set(names)) < len(names):
+            parser.error(f"--names: {args.names!r} names a subject twice")
     try:
         if args.command == "list":
             for s in load_subjects().values():
@@ -364,8 +383,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         population = load_population()
         rng = np.random.default_rng(args.seed)
-        for name in args.names.split(","):
-            print(to_toml(population.sample(rng, name.strip()), f"drawn from population.toml, seed {args.seed}"))
+        for name in names:
+            print(to_toml(population.sample(rng, name), f"drawn from population.toml, seed {args.seed}"))
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from phri_sim.admittance import DampingSchedule, cubic_blend, zoh_coefficients
+from phri_sim.admittance import DampingLevels, DampingSchedule, cubic_blend, zoh_coefficients
 from phri_sim.errors import ConfigError
 
 
@@ -53,3 +53,5 @@ def test_bad_schedule_inputs():
         DampingSchedule(100.0, transition_s=-0.1)
     with pytest.raises(ConfigError):
         zoh_coefficients(0.0, 100.0, 0.002)
+    with pytest.raises(ConfigError, match="ordered low <= med <= high"):
+        DampingLevels(500.0, 300.0, 100.0)

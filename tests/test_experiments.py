@@ -104,6 +104,8 @@ def test_b_and_c_subjects_are_the_population_draws_the_docs_name():
 def test_bad_subject_parameters(tmp_path):
     with pytest.raises(ConfigError, match="outside"):
         SubjectParams(max_force_n=-3.0)
+    with pytest.raises(ConfigError, match="outside"):
+        SubjectParams(reach_s=True)  # a bool is not a number of seconds
     path = tmp_path / "s.toml"
     path.write_text("[subjects.X]\nmax_forse_n = 3\n")
     with pytest.raises(ConfigError, match="unknown parameters"):
@@ -148,3 +150,20 @@ def test_c_variant_with_the_drill_switched_on_at_go_pairs_with_c():
     a, b = c.trials(0), variant.trials(0)
     assert [(s.trial_id, s.seed) for s in a] == [(s.trial_id, s.seed) for s in b]
     assert all(s.spindle.switch_on == "go" for s in b)
+
+
+def test_bad_task_geometry_and_trial_context():
+    from phri_sim.human import TaskGeometry, TrialContext
+
+    home, centre = (0.8, 0.0, 0.4), (0.98, 0.0, 0.4)
+    with pytest.raises(ConfigError, match="unit vector"):
+        TaskGeometry(home, centre, 0.01, 4.0, normal=(0.0, 0.0, 0.0))  # used to give NaN aims and forces
+    with pytest.raises(ConfigError, match="target_diameter_m"):
+        TaskGeometry(home, centre, 0.0, 4.0)
+    with pytest.raises(ConfigError, match="three finite numbers"):
+        TaskGeometry((0.8, 0.0), centre, 0.01, 4.0)
+    with pytest.raises(ConfigError, match="dt_s"):
+        TrialContext(dt_s=0.0)
+    with pytest.raises(ConfigError, match="max_duration_s"):
+        TrialContext(max_duration_s=-1.0)
+    assert TaskGeometry(home, centre, 0.01, 4.0).iod == 4.0

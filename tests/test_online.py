@@ -327,3 +327,15 @@ def test_paired_tests_pair_trials_of_the_same_condition():
     wide = long_to_wide(trials.assign(unit=pair_units(trials)), "unit", "controller", "effort_j")
     assert wide.shape == (2, 2)
     np.testing.assert_array_equal(wide.sort_index().to_numpy(), [[1.0, 2.0], [3.0, 4.0]])
+
+
+def test_the_learned_controllers_refuse_another_control_period(models_dir):
+    """The models' windows count 2 ms steps: a testbed stepping every 4 ms would feed them the wrong time scale."""
+    policy = OnlinePolicy("C3", OnlineModels.load(models_dir))
+    row = np.zeros(len(SIGNAL_COLUMNS))
+    policy.reset(DampingLevels())
+    policy.update(0.0, row, Cues())
+    with pytest.raises(ConfigError, match="2 ms period; the testbed steps every 4 ms"):
+        policy.update(0.004, row, Cues())
+    policy.reset(DampingLevels())  # at 2 ms it runs
+    assert all(np.isfinite(policy.update(k * 0.002, row, Cues())) for k in range(3))

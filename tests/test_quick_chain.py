@@ -66,3 +66,14 @@ def test_quick_chain_writes_one_recording_per_experiment(quick_runs):
         path = root / f"rec-{name}-quick.rrd"
         assert path.is_file() and path.stat().st_size > 10_000, path
     assert not (root / "rec.rrd").exists()
+
+
+def test_skip_existing_refuses_another_model_update_rate(quick_runs, capsys):
+    from phri_sim.run_experiment import main
+
+    before = (quick_runs["B"] / "summary.json").read_bytes()
+    args = ["B", "--quick", "--out", str(quick_runs["B"]), "--skip-existing", "--no-progress"]
+    args += ["--models", str(quick_runs["A"] / "models")]
+    assert main([*args, "--update-every", "50"]) == 2
+    assert "update_every_steps = 1, not 50" in capsys.readouterr().err
+    assert (quick_runs["B"] / "summary.json").read_bytes() == before

@@ -240,3 +240,106 @@ def test_definitions_and_trial_ids_are_checked_before_anything_runs(definition, 
     assert code == 2
     assert "unknown trial ids" in capsys.readouterr().err
     assert not (tmp_path / "r").exists() and not rrd.exists()
+
+
+def _run_bytes(run_dir: Path) -> dict[str, bytes]:
+    """Every file of a run, for checking that a refused command left it as it was."""
+    return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*")) if p.is_file()}
+
+
+def test_skip_existing_refuses_a_folder_that_holds_another_run(reference, tmp_path, capsys):
+    other = tmp_path / "U.toml"
+    other.write_text(TINY.format(reps=2).replace('name = "T"', 'name = "U"'))
+    before = _run_bytes(reference)
+    assert main([str(other), "--out", str(reference), "--skip-existing", "--no-progress"]) == 2
+    assert "holds a different run (experiment differs)" in capsys.readouterr().err
+    assert main(["C", "--quick", "--out", str(reference), "--skip-existing", "--no-progress"]) == 2
+    assert "different run" in capsys.readouterr().err
+    assert _run_bytes(reference) == before
+
+
+def test_out_that_is_a_file_and_unreadable_run_json_are_one_line_errors(definition, reference, tmp_path, capsys):
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("keep me")
+    for out in (a_file, a_file / "sub"):
+        assert main([str(definition), "--out", str(out), "--no-progress"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "is a file, not a folder" in err[0], err
+    assert a_file.read_text() == "keep me"
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "run.json").write_text("{not json")
+    assert main([str(definition), "--out", str(broken), "--resume", "--no-progress"]) == 2
+    assert "is not readable" in capsys.readouterr().err
+    assert (broken / "run.json").read_text() == "{not json"
+
+
+def test_an_unreachable_ray_cluster_costs_nothing(definition, reference, tmp_path, capsys):
+    pytest.importorskip("ray")
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(reference, copy)
+    before = _run_bytes(copy)
+    args = [str(definition), "--out", str(copy), "--overwrite", "--backend", "ray", "--address", "127.0.0.1:1"]
+    assert main([*args, "--no-progress"]) == 2  # port 1: nothing listens there
+    assert "cannot reach the Ray cluster" in capsys.readouterr().err
+    assert _run_bytes(copy) == before
+
+
+def test_a_rerun_path_that_cannot_be_written_is_refused_first(definition, tmp_path, capsys):
+    a_file = tmp_path / "f"
+    a_file.write_text("")
+    code = main([str(definition), "--out", str(tmp_path / "r"), "--rerun", str(a_file / "x.rrd"), "--no-progress"])
+    assert code == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (('name = "T"', 'name = "x/y"'), "name must be letters"),
+        (('name = "T"', 'name = ""'), "name must be letters"),
+        (('name = "T"', "name = { a = 1 }"), "name must be letters"),
+        (("repetitions = 1", "repetitions = true"), "repetitions must be an integer"),
+        (('subjects = ["S1"]', 'subjects = ["S1", "S1"]'), "subjects lists a value twice"),
+        (("lp_cm = [12, 20]", "lp_cm = [12, 12.0]"), "lp_cm lists a value twice"),
+    ],
+)
+def test_bad_definitions_are_one_line_errors(edit, message, tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text(TINY.format(reps=1).replace(*edit))
+    assert main([str(path), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_definition_that_is_not_text_is_a_one_line_error(tmp_path, capsys):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(b'name = "\xff\xfe"\n\x00\x01')
+    assert main([str(path), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "malformed TOML" in err[0], err
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--rerun", "x.rrd", "--rerun-trials", " , "], "--rerun-trials names no trial"),
+        (["--update-every", "50"], "which T does not run"),
+        (["--latency-steps", "5"], "which T does not run"),
+        (["--models", "somewhere"], "which T does not run"),
+    ],
+)
+def test_options_that_would_be_ignored_are_refused(definition, extra, message, tmp_path, capsys):
+    """Flags for the learned controllers on a rule-only definition, and an empty trial list, are refused up front."""
+    try:
+        code = main([str(definition), "--out", str(tmp_path / "out"), "--no-progress", *extra])
+    except SystemExit as exc:  # argparse's usage errors
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "out").exists()

@@ -93,3 +93,20 @@ def test_a_damping_rise_during_driving_slows_the_approach():
             speeds[key].append(stats["contact_speed_mps"])
     # Once noticed, the plan runs at ((1 + JND) b_low / b_high)^(1/4) ~ 0.72 of its pace; scatter between trials.
     assert np.median(speeds["slows"]) < 0.85 * np.median(speeds["pushes_on"]), speeds
+
+
+def test_every_reaim_backs_off_the_surface_before_touching_again():
+    # A re-aim starts from the surface; a new touch needs the tip to have been off it for contact_perception_s. This
+    # trial's first re-aim used to end in a "new touch" after one step of contact chatter, without backing off, and
+    # the subject re-aimed twice at the same spot (n_reaims 2, one lift-off).
+    spec = next(s for s in load_experiment("A").trials(0) if s.trial_id == "A-S1-L12-TR-I3-rule-r1")
+    r = run_trial(spec, SUBJECTS[spec.subject])
+    assert r.status == "ok", r.error
+    after = r.signals[r.signals.t > r.summary["t_c"]]
+    contact = after.contact.to_numpy() > 0
+    edges = np.flatnonzero(np.diff(contact.astype(int)))  # ends of each run of equal values
+    runs = np.split(contact, edges + 1)
+    perceived = round(SUBJECTS[spec.subject].contact_perception_s / 0.002)
+    lift_offs = sum(1 for i, run in enumerate(runs[1:-1], 1) if not run[0] and len(run) >= perceived)
+    assert r.summary["n_reaims"] >= 1
+    assert lift_offs >= r.summary["n_reaims"], (lift_offs, r.summary["n_reaims"])

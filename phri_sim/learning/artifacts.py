@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -105,8 +106,10 @@ def load_model(
             raise ModelFileError(f"model file {p} not found; {_HINT}")
     try:
         meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # bad JSON or UTF-8, numbers too long, nesting too deep
         raise ModelFileError(f"{meta_path} is corrupt ({exc}); {_HINT}") from exc
+    if not isinstance(meta, dict):
+        raise ModelFileError(f"{meta_path} is corrupt (expected a JSON object, found {_short(meta)}); {_HINT}")
     expected = {"task": task, "window": window.as_dict()}
     if target is not None:
         expected["target"] = target
@@ -117,17 +120,82 @@ def load_model(
     for key, value in expected.items():
         if meta.get(key) != value:
             raise ModelFileError(f"{meta_path}: {key} is {meta.get(key)!r}, expected {value!r}; {_HINT}")
+    arch = meta.get("architecture")
+    if not isinstance(arch, dict):
+        raise ModelFileError(f"{meta_path}: architecture is {_short(arch)}, expected a JSON object; {_HINT}")
+    # A network shaped for other windows would load, then fail (or misread its input) at the first inference.
+    n = len(window.features)
+    if arch.get("features") != n or arch.get("steps", window.steps) != window.steps:
+        raise ModelFileError(
+            f"{meta_path}: architecture is for {_short(arch.get('features'))} features and "
+            f"{_short(arch.get('steps'))} steps, expected the window's {n} and {window.steps}; {_HINT}"
+        )
+    normalizer = _normalizer(meta_path, meta.get("normalization"), n)
     weights = weights_path.read_bytes()
     if hashlib.sha256(weights).hexdigest() != meta.get("weights_sha256"):
         raise ModelFileError(f"{weights_path} does not match the checksum in {meta_path.name} (corrupt?); {_HINT}")
+    if not weights:
+        raise ModelFileError(f"{weights_path} is empty; {_HINT}")
     try:
         state = torch.load(io.BytesIO(weights), map_location="cpu", weights_only=True)
-        network = build_network(meta["architecture"])
+    except pickle.UnpicklingError as exc:
+        # Not torch's message: it suggests weights_only=False, which would run code from the file.
+        raise ModelFileError(
+            f"{weights_path} is corrupt or not a plain state_dict of tensors (the weights-only loader refused it); "
+            f"{_HINT}"
+        ) from exc
+    except Exception as exc:
+        # On a malformed file torch.load raises almost anything (RuntimeError, EOFError, IndexError, struct.error,
+        # KeyError, AssertionError...); with weights_only nothing from the file ran, so each means a corrupt file.
+        raise ModelFileError(f"{weights_path} is not a readable weights file ({_reason(exc)}); {_HINT}") from exc
+    try:
+        network = build_network(arch)
         network.load_state_dict(state, strict=True)
-        normalizer = Normalizer(tuple(meta["normalization"]["mean"]), tuple(meta["normalization"]["std"]))
-    except (RuntimeError, KeyError, TypeError, ValueError, ConfigError, EOFError) as exc:
-        raise ModelFileError(f"{weights_path} cannot be loaded into its architecture ({exc}); {_HINT}") from exc
-    if len(normalizer.mean) != len(window.features):
-        raise ModelFileError(f"{meta_path}: normalization has the wrong number of features; {_HINT}")
+    except (RuntimeError, KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:
+        raise ModelFileError(
+            f"{weights_path} cannot be loaded into its architecture ({_reason(exc)}); {_HINT}"
+        ) from exc
     network.eval()
     return LoadedModel(network, meta, window, normalizer)
+
+
+def _normalizer(meta_path: Path, norm, n: int) -> Normalizer:
+    """The checked normalization of a model's metadata: ``n`` finite means and positive stds."""
+    if not isinstance(norm, dict):
+        raise ModelFileError(
+            f"{meta_path}: normalization is {_short(norm)}, expected an object with mean and std; {_HINT}"
+        )
+    vectors = []
+    for key in ("mean", "std"):
+        values = norm.get(key)
+        if not isinstance(values, list):
+            raise ModelFileError(f"{meta_path}: normalization {key} is {_short(values)}, expected a list; {_HINT}")
+        if len(values) != n:
+            raise ModelFileError(
+                f"{meta_path}: normalization has the wrong number of features ({len(values)} {key} values for "
+                f"{n} features); {_HINT}"
+            )
+        for v in values:
+            # NaN, inf or a value past float32 (where the normalizer runs) would turn every window into garbage.
+            if isinstance(v, bool) or not isinstance(v, int | float) or not abs(v) < 1e38:
+                raise ModelFileError(
+                    f"{meta_path}: normalization {key} holds {_short(v)}, not a finite number; {_HINT}"
+                )
+            if key == "std" and v <= 0:
+                raise ModelFileError(
+                    f"{meta_path}: normalization std holds {_short(v)}, not a positive number; {_HINT}"
+                )
+        vectors.append(tuple(float(v) for v in values))
+    return Normalizer(*vectors)
+
+
+def _short(value) -> str:
+    """A JSON value as it reads in the file, cut to fit in a one-line message."""
+    text = json.dumps(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _reason(exc: Exception) -> str:
+    """An exception's message on one short line (torch's span lines and can list every key of a state_dict)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 200 else text[:197] + "..."

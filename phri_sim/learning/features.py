@@ -31,6 +31,7 @@ from phri_sim.errors import ConfigError
 __all__ = [
     "DETECTOR_WINDOW",
     "ESTIMATOR_WINDOW",
+    "SAMPLE_PERIOD_S",
     "Normalizer",
     "WindowSpec",
     "detector_features",
@@ -38,6 +39,9 @@ __all__ = [
     "window_indices",
     "windows",
 ]
+
+SAMPLE_PERIOD_S = 0.002
+"""The period of the data the models are trained on and run at, in [s]: the 500 Hz control loop's."""
 
 ACCEL_LAG_STEPS = 8
 """Backward difference of the velocity used for the acceleration magnitude, in control steps (16 ms)."""
@@ -92,7 +96,7 @@ def detector_features(signals: pd.DataFrame) -> np.ndarray:
     return np.column_stack([_norm3(signals, "v"), _norm3(signals, "fint"), _norm3(signals, "fh")]).astype(np.float32)
 
 
-def acceleration_magnitude(velocity: np.ndarray, dt_s: float = 0.002) -> np.ndarray:
+def acceleration_magnitude(velocity: np.ndarray, dt_s: float = SAMPLE_PERIOD_S) -> np.ndarray:
     """||A|| from velocity vectors (n, 3): backward difference over :data:`ACCEL_LAG_STEPS` steps (causal)."""
     lag = ACCEL_LAG_STEPS
     acc = np.zeros(len(velocity))

@@ -1,0 +1,221 @@
+"""The command-line tools' handling of bad arguments and bad input: one clear error line on stderr, a non-zero exit
+(2 for usage errors), no traceback, and nothing run or written before the check."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from phri_sim import bench, calibrate, figures, subjects
+from phri_sim._cli import OneLineParser
+from phri_sim.data import TRIAL_COLUMNS, atomic_write_parquet
+
+
+def _error_line(capsys) -> str:
+    """The one line a failed command wrote to stderr (asserting it is one line, an error and no traceback)."""
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("error: ")
+    return lines[0]
+
+
+def _usage_error(capsys, main, argv) -> str:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    return _error_line(capsys)
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# the parser
+
+
+def test_one_line_parser_and_its_subcommands_fail_in_one_line(capsys):
+    parser = OneLineParser(prog="tool")
+    parser.add_argument("--n", type=int)
+    sub = parser.add_subparsers(dest="command")
+    sub.add_parser("go").add_argument("--x", type=float, required=True)
+    for argv in (["--n", "one"], ["--bogus"], ["go"], ["stop"]):
+        assert _usage_error(capsys, parser.parse_args, argv).endswith("(see --help)")
+
+
+@pytest.mark.parametrize(
+    ("main", "argv"),
+    [
+        (figures.main, ["--bogus"]),
+        (figures.main, ["--dpi", "many"]),
+        (calibrate.main, ["--reps", "two"]),
+        (bench.main, ["--seconds", "ten"]),
+        (subjects.main, ["sample", "--names", "S9"]),  # no --seed
+        (subjects.main, ["bogus"]),
+    ],
+)
+def test_usage_errors_are_one_line_not_argparse_usage(main, argv, capsys):
+    assert "usage:" not in _usage_error(capsys, main, argv)
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# bench: the arguments and the models are checked before any benchmark runs
+
+
+@pytest.fixture
+def no_benchmark(monkeypatch, tmp_path):
+    """Make any benchmark an error, and run in an empty folder (no runs/A/models to fall back to)."""
+
+    def ran(*args):
+        raise AssertionError("a benchmark ran before the arguments were checked")
+
+    monkeypatch.setattr(bench, "bench_physics", ran)
+    monkeypatch.setattr(bench, "bench_scripted_loop", ran)
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+@pytest.mark.parametrize("seconds", ["nan", "inf", "-inf", "0", "-1", "1e9"])
+def test_bench_refuses_seconds_that_are_not_finite_and_positive(seconds, no_benchmark, capsys):
+    assert "--seconds" in _usage_error(capsys, bench.main, ["--seconds", seconds, "--skip-online"])
+
+
+def test_bench_refuses_models_without_the_online_loop(no_benchmark, capsys):
+    assert "--skip-online" in _usage_error(capsys, bench.main, ["--skip-online", "--models", "m"])
+
+
+def test_bench_missing_models_folder_is_one_error(no_benchmark, capsys):
+    assert bench.main(["--models", str(no_benchmark / "nothing")]) == 2
+    assert "not found" in _error_line(capsys)
+
+
+def test_bench_fails_on_the_models_folder_given(no_benchmark, capsys):
+    # An empty folder must not fall back to other models, and a corrupt one must not give a traceback.
+    empty = no_benchmark / "empty"
+    empty.mkdir()
+    corrupt = no_benchmark / "corrupt"
+    corrupt.mkdir()
+    (corrupt / "detector.json").write_text("{not json")
+    for folder, reason in ((empty, "not found"), (corrupt, "corrupt")):
+        assert bench.main(["--models", str(folder)]) == 2
+        line = _error_line(capsys)
+        assert str(folder) in line and reason in line
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# subjects
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["--seed", "-1", "--names", "S9"], "--seed"),
+        (["--seed", "1", "--names", "a b,c]"], "'a b', 'c]'"),
+        (["--seed", "1", "--names", "S9.x"], "'S9.x'"),
+        (["--seed", "1", "--names", ","], "empty name"),
+        (["--seed", "1", "--names", "S9,,S10"], "empty name"),
+        (["--seed", "1", "--names", "S9,S9"], "twice"),
+    ],
+)
+def test_subjects_sample_refuses_bad_seeds_and_names(argv, expected, capsys):
+    assert expected in _usage_error(capsys, subjects.main, ["sample", *argv])
+
+
+def test_subjects_sample_prints_toml_with_the_names(capsys):
+    assert subjects.main(["sample", "--seed", "3", "--names", "S9, s_10,x-1"]) == 0
+    doc = tomllib.loads(capsys.readouterr().out)
+    assert list(doc["subjects"]) == ["S9", "s_10", "x-1"]
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# calibrate
+
+
+@pytest.fixture
+def no_calibration(monkeypatch):
+    def ran(*args, progress):
+        raise AssertionError("the calibration ran")
+
+    monkeypatch.setattr(calibrate, "calibrate", ran)
+
+
+@pytest.mark.parametrize(
+    ("names", "expected"), [(",", "names no subject"), ("", "names no subject"), ("S1,S1", "twice")]
+)
+def test_calibrate_refuses_an_empty_or_repeated_subject_list(names, expected, no_calibration, capsys):
+    assert expected in _usage_error(capsys, calibrate.main, ["--subjects", names, "--no-progress"])
+
+
+# --------------------------------------------------------------------------------------------------------------------
+# figures
+
+
+def _run(path, online: bool = True, signals: str = "good"):
+    """A one-trial run directory: of B or C (``online``, with the detector's confusion counts) or of A; its signals
+    file ``good`` (with progress estimates), ``corrupt`` or ``missing``."""
+    trial_id = "C-S6-L18-BR-I4-C3-r1"
+    row = {column: 0.0 for column in TRIAL_COLUMNS}
+    row |= {"trial_id": trial_id, "experiment": "C", "subject": "S6", "corner": "BR", "controller": "C3"}
+    row |= {"status": "ok", "error": "", "hit": True, "seed": 1, "rep": 1}
+    if online:
+        row["online_confusion"] = list(np.diag([50, 40, 30, 20]).ravel())
+    (path / "signals").mkdir(parents=True)
+    atomic_write_parquet(pd.DataFrame([row]), path / "trials.parquet")
+    n = 200
+    lam = np.linspace(0, 1, n)
+    frame = pd.DataFrame({"t": 0.002 * np.arange(n), "phase": np.full(n, 2), "lam": lam, "progress_est": lam + 0.01})
+    if signals == "good":
+        atomic_write_parquet(frame, path / "signals" / f"{trial_id}.parquet")
+    elif signals == "corrupt":
+        (path / "signals" / f"{trial_id}.parquet").write_bytes(b"\x99 not parquet" * 100)
+    return path
+
+
+def _figures(tmp_path, *argv):
+    missing = tmp_path / "nothing"
+    out = tmp_path / "out"
+    return figures.main(["--a", str(missing), "--b", str(missing), "--c", str(missing), *argv, "--out", str(out)])
+
+
+@pytest.mark.parametrize("dpi", ["5", "29", "601", "100000"])
+def test_figures_refuses_a_dpi_out_of_range(dpi, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        _figures(tmp_path, "--dpi", dpi)
+    assert exc.value.code == 2
+    assert "--dpi" in _error_line(capsys)
+
+
+def test_figures_refuses_an_out_that_is_a_file(tmp_path, capsys):
+    existing = tmp_path / "figure.png"
+    existing.write_bytes(b"kept")
+    with pytest.raises(SystemExit) as exc:
+        figures.main(["--c", str(tmp_path / "nothing"), "--out", str(existing)])
+    assert exc.value.code == 2
+    assert "is a file" in _error_line(capsys)
+    assert existing.read_bytes() == b"kept"
+    with pytest.raises(SystemExit) as exc:
+        figures.main(["--c", str(tmp_path / "nothing"), "--out", str(existing / "sub")])
+    assert exc.value.code == 2
+    assert "cannot create" in _error_line(capsys)
+
+
+def test_figures_skips_a_c_variant_that_is_not_an_online_run(tmp_path, capsys):
+    c = _run(tmp_path / "C")
+    a = _run(tmp_path / "A", online=False)
+    assert _figures(tmp_path, "--c", str(c), "--c-variant", str(a), "--dpi", "30") == 0  # C's own figure is written
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert f"skipping C_spindle_variants: {a} has no online detections" in err
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["C_vs_B_cm_regression.png"]
+
+
+@pytest.mark.parametrize("signals", ["corrupt", "missing"])
+def test_figures_skips_a_c_run_without_readable_signals(signals, tmp_path, capsys):
+    c = _run(tmp_path / "C", signals=signals)
+    assert _figures(tmp_path, "--c", str(c), "--c-variant", str(c), "--dpi", "30") == 1  # nothing written
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    for name in ("C_vs_B_cm_regression", "C_spindle_variants"):
+        assert f"skipping {name}: {c}: no completed trial has readable signals" in err
+    assert not list((tmp_path / "out").glob("*.png"))

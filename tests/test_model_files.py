@@ -1,0 +1,216 @@
+"""Malformed model files: each one is a ModelFileError whose one-line message names the file and what is wrong."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import pickle
+import random
+import re
+from pathlib import Path
+
+import pytest
+import torch
+
+from phri_sim.errors import ModelFileError
+from phri_sim.learning.artifacts import load_model, save_model
+from phri_sim.learning.features import DETECTOR_WINDOW, Normalizer
+from phri_sim.learning.nets import architecture, build_network
+from phri_sim.metrics import SUBTASK_NAMES
+
+N = len(DETECTOR_WINDOW.features)
+NORMALIZER = Normalizer((0.5,) * N, (2.0,) * N)
+
+
+def _save(folder: Path, arch: dict) -> Path:
+    torch.manual_seed(0)
+    save_model(folder, "detector", build_network(arch), task="subtask", target="phase", window=DETECTOR_WINDOW,
+               normalizer=NORMALIZER, arch=arch, classes=list(SUBTASK_NAMES))  # fmt: skip
+    return folder
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory) -> Path:
+    """A valid detector, the one every test corrupts a copy of."""
+    return _save(tmp_path_factory.mktemp("good"), architecture("lstm", N, len(SUBTASK_NAMES), DETECTOR_WINDOW.steps))
+
+
+@pytest.fixture
+def bad(good, tmp_path) -> Path:
+    for ext in (".json", ".pt"):
+        (tmp_path / f"detector{ext}").write_bytes((good / f"detector{ext}").read_bytes())
+    return tmp_path
+
+
+def _load(folder: Path):
+    return load_model(folder, "detector", task="subtask", window=DETECTOR_WINDOW, classes=list(SUBTASK_NAMES))
+
+
+def _refused(folder: Path, file: str, match: str) -> str:
+    with pytest.raises(ModelFileError, match=match) as info:
+        _load(folder)
+    message = str(info.value)
+    assert "\n" not in message and str(folder / file) in message, message
+    return message
+
+
+def _edit(folder: Path, edit) -> None:
+    meta = json.loads((folder / "detector.json").read_text())
+    edit(meta)
+    (folder / "detector.json").write_text(json.dumps(meta))  # NaN and inf come out as JSON's NaN and Infinity
+
+
+def _weights(folder: Path, data: bytes) -> None:
+    """Replace the weights and update their checksum, so that only their content is wrong."""
+    (folder / "detector.pt").write_bytes(data)
+    _edit(folder, lambda meta: meta.update(weights_sha256=hashlib.sha256(data).hexdigest()))
+
+
+def _saved(obj, zipfile: bool = True) -> bytes:
+    buffer = io.BytesIO()
+    torch.save(obj, buffer, _use_new_zipfile_serialization=zipfile)
+    return buffer.getvalue()
+
+
+def test_the_valid_model_loads(good):
+    model = _load(good)
+    assert model.normalizer == NORMALIZER
+
+
+def test_integer_normalization_still_loads(bad):
+    _edit(bad, lambda meta: meta["normalization"].update(mean=[0] * N, std=[1] * N))
+    assert _load(bad).normalizer == Normalizer((0.0,) * N, (1.0,) * N)
+
+
+def _norm(key, values):
+    return lambda meta: meta["normalization"].update({key: values})
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        pytest.param(_norm("mean", ["a"] * N), 'mean holds "a", not a finite number', id="str"),
+        pytest.param(_norm("mean", [math.nan] * N), "mean holds NaN, not a finite number", id="nan"),
+        pytest.param(_norm("std", [1.0, math.inf, 1.0]), "std holds Infinity, not a finite number", id="inf"),
+        pytest.param(_norm("mean", [-math.inf] * N), "mean holds -Infinity, not a finite number", id="-inf"),
+        pytest.param(_norm("mean", [1e39] * N), r"mean holds 1e\+39, not a finite number", id="float32-overflow"),
+        pytest.param(_norm("mean", [10**50] * N), "mean holds 10000.*, not a finite number", id="huge-int"),
+        pytest.param(_norm("mean", [True] * N), "mean holds true, not a finite number", id="bool"),
+        pytest.param(_norm("mean", [None] * N), "mean holds null, not a finite number", id="null"),
+        pytest.param(_norm("std", [0.0] * N), "std holds 0.0, not a positive number", id="std-zero"),
+        pytest.param(_norm("std", [1.0, -2.0, 1.0]), "std holds -2.0, not a positive number", id="std-negative"),
+        pytest.param(_norm("mean", [0.0] * (N - 1)), "has the wrong number of features", id="short"),
+        pytest.param(_norm("std", [1.0] * (N + 1)), "has the wrong number of features", id="long"),
+        pytest.param(_norm("mean", "0.0"), 'mean is "0.0", expected a list', id="not-a-list"),
+        pytest.param(lambda meta: meta["normalization"].pop("std"), "std is null, expected a list", id="no-std"),
+        pytest.param(lambda meta: meta.update(normalization=None), "normalization is null, expected", id="null-norm"),
+        pytest.param(lambda meta: meta.update(normalization=[0.0]), r"normalization is \[0.0\], expected", id="list"),
+    ],
+)
+def test_malformed_normalization(bad, edit, match):
+    _edit(bad, edit)
+    _refused(bad, "detector.json", match)
+
+
+@pytest.mark.parametrize(
+    ("value", "match"),
+    [
+        ("lstm", 'architecture is "lstm", expected a JSON object'),
+        (None, "architecture is null, expected a JSON object"),
+        (["lstm", 3], r'architecture is \["lstm", 3\], expected a JSON object'),
+    ],
+    ids=["string", "null", "list"],
+)
+def test_architecture_of_the_wrong_type(bad, value, match):
+    _edit(bad, lambda meta: meta.update(architecture=value))
+    _refused(bad, "detector.json", match)
+
+
+@pytest.mark.parametrize(
+    ("arch", "match"),
+    [
+        (
+            architecture("lstm", N + 1, len(SUBTASK_NAMES), DETECTOR_WINDOW.steps),
+            f"architecture is for {N + 1} features",
+        ),
+        (architecture("cnn", N, len(SUBTASK_NAMES), 50), "architecture is for 3 features and 50 steps"),
+    ],
+    ids=["features", "steps"],
+)
+def test_architecture_for_another_window(tmp_path, arch, match):
+    """Weights that match their architecture, but not the window the model is deployed on."""
+    _refused(_save(tmp_path, arch), "detector.json", match)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[1, 2]", r"is corrupt \(expected a JSON object, found \[1, 2\]\)"),
+        ("null", r"is corrupt \(expected a JSON object, found null\)"),
+        ('"detector"', r'is corrupt \(expected a JSON object, found "detector"\)'),
+        ("3", r"is corrupt \(expected a JSON object, found 3\)"),
+        ("[" * 100_000, "is corrupt"),  # nested too deep for the JSON parser
+        ('{"format": 1' + "0" * 5000 + "}", "is corrupt"),  # past Python's digit limit for integers
+    ],
+    ids=["list", "null", "string", "number", "deep", "long-int"],
+)
+def test_metadata_that_is_not_an_object(bad, text, match):
+    (bad / "detector.json").write_text(text)
+    _refused(bad, "detector.json", match)
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        pickle.dumps({"a": [1, 2]}, protocol=4),  # a pickle, not a torch file
+        pickle.dumps(Path("x"), protocol=2),  # a global the weights-only loader refuses
+        bytes(random.Random(0).randrange(256) for _ in range(5000)),
+    ],
+    ids=["pickle", "global", "random"],
+)
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")  # torch's note on the plain pickle, beside the point
+def test_weights_the_safe_loader_refuses(bad, data):
+    _weights(bad, data)
+    message = _refused(bad, "detector.pt", re.escape(f"{bad / 'detector.pt'} is corrupt or not a plain state_dict"))
+    assert "weights_only=False" not in message  # torch's advice would run code from the file
+
+
+def test_empty_weights(bad):
+    _weights(bad, b"")
+    _refused(bad, "detector.pt", "detector.pt is empty")
+
+
+def test_truncated_weights(bad):
+    _weights(bad, (bad / "detector.pt").read_bytes()[:1000])
+    _refused(bad, "detector.pt", r"is not a readable weights file \(PytorchStreamReader failed")
+
+
+def test_weights_that_do_not_fit_the_architecture(bad):
+    _weights(bad, _saved({1: torch.zeros(1)}))  # keys that are not names
+    _refused(bad, "detector.pt", "cannot be loaded into its architecture")
+    _weights(bad, _saved(build_network(architecture("cnn", N, len(SUBTASK_NAMES), DETECTOR_WINDOW.steps)).state_dict()))
+    _refused(bad, "detector.pt", r"cannot be loaded into its architecture \(Error\(s\) in loading state_dict")
+
+
+def test_every_truncation_and_byte_flip_is_a_model_file_error(good, bad):
+    """Whatever torch.load raises on a damaged file (EOFError, IndexError, struct.error, KeyError...) is reported."""
+    rng = random.Random(1)
+    messages = []
+    state = torch.load(good / "detector.pt", weights_only=True)
+    for original in (_saved(state), _saved(state, zipfile=False)):
+        damaged = [original[:n] for n in range(0, len(original), max(1, len(original) // 60))]
+        for _ in range(60):
+            flipped = bytearray(original)
+            for _ in range(rng.randint(1, 3)):
+                flipped[rng.randrange(len(flipped))] = rng.randrange(256)
+            damaged.append(bytes(flipped))
+        for data in damaged:
+            _weights(bad, data)
+            try:
+                _load(bad)
+            except ModelFileError as exc:  # anything else fails the test
+                messages.append(str(exc))
+    assert messages
+    assert all("\n" not in m and str(bad / "detector.pt") in m for m in messages), messages

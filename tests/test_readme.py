@@ -1,0 +1,36 @@
+"""The README's code examples run as written."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _example(name: str) -> str:
+    text = (ROOT / "README.md").read_text()
+    match = re.search(rf"<!-- readme-example: {re.escape(name)} -->\s*```python\n(.*?)```", text, re.S)
+    assert match, f"README example {name!r} not found"
+    return match.group(1)
+
+
+def test_own_controller_example_runs_and_its_policy_drives_the_damping():
+    namespace: dict = {"__name__": "readme_example"}
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(_example("own-controller"), "README.md", "exec"), namespace)
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 2 and all(": ok, effort " in line for line in lines), lines
+    result, spec = namespace["result"], namespace["spec"]
+    # The trial kept the C3 trial's seed (the same subject noise) under the example's own controller name ...
+    assert spec.controller == "C3" and result.summary["controller"] == "mine"
+    assert result.summary["seed"] == spec.seed
+    # ... and the damping followed the example's law: b_low while moving, b_high when slow, blended in between.
+    b = result.signals["b"].to_numpy()
+    assert np.isclose(b.min(), 100.0, atol=1.0) and np.isclose(b.max(), 500.0, atol=1.0)
+    assert np.isfinite([result.summary["effort_j"], result.summary["osc_peak"]]).all()
