@@ -94,7 +94,10 @@ class TaskGeometry:
 
     def __post_init__(self) -> None:
         for name in ("home_m", "target_center_m", "normal"):
-            value = np.asarray(getattr(self, name), dtype=float)
+            try:
+                value = np.asarray(getattr(self, name), dtype=float)
+            except (TypeError, ValueError):
+                value = np.full(1, np.nan)  # not numbers: refused below
             if value.shape != (3,) or not np.isfinite(value).all():
                 raise ConfigError(f"{name} must be three finite numbers, got {getattr(self, name)!r}")
         if not math.isclose(float(np.linalg.norm(self.normal)), 1.0, abs_tol=1e-6):

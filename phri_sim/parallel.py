@@ -47,6 +47,7 @@ def check_backend(backend: str, address: str | None = None, timeout_s: float = 5
     if address in (None, "", "auto", "local"):
         return
     host, _, port = address.removeprefix("ray://").rpartition(":")
+    host = host.removeprefix("[").removesuffix("]")  # an IPv6 address: [::1]:6379
     if not host or not port.isdigit():
         raise ConfigError(f"--address {address!r}: expected host:port (or ray://host:port)")
     # ray.init would retry an unreachable cluster for minutes; a plain connection answers in seconds.

@@ -231,11 +231,19 @@ def run_learning(args, out: Path, quick: bool) -> None:
     )
 
 
-def _check_online_settings(args, out: Path) -> None:
-    """With ``--skip-existing``, refuse a run whose models ran at another update rate or latency than asked."""
+_MODEL_NAMES = ("detector", "estimator")
+"""The two files of a models folder that B and C deploy."""
+
+
+def _check_online_settings(args, out: Path, experiment: ExperimentDef, quick: bool, models: Path) -> None:
+    """With ``--skip-existing``, refuse a run in ``out`` that is another run, or whose models were others or ran at
+    another update rate or latency than asked (checked before the models are loaded)."""
     import json
 
-    if not (args.skip_existing and (out / "trials.parquet").is_file() and (out / "summary.json").is_file()):
+    if not (args.skip_existing and (out / "trials.parquet").is_file()):
+        return
+    check_same_run(out, experiment, CollectionOptions(seed=args.seed), quick)
+    if not (out / "summary.json").is_file():
         return
     try:
         summary = json.loads((out / "summary.json").read_text())
@@ -248,6 +256,23 @@ def _check_online_settings(args, out: Path) -> None:
             raise PhriSimError(
                 f"{out} was run with {key} = {stored[key]}, not {asked}: give the same option, or another --out"
             )
+    # The models by their weights' checksums (a path may name them differently); unreadable ones fail at loading.
+    stored_sums, asked_sums = online.get("models_sha256"), _weights_checksums(models)
+    if isinstance(stored_sums, dict) and asked_sums is not None and stored_sums != asked_sums:
+        raise PhriSimError(
+            f"{out} was run with other models ({online.get('models')}) than those in {models}: give the same "
+            "--models, or another --out"
+        )
+
+
+def _weights_checksums(models: Path) -> dict | None:
+    """The weights' checksums named in a models folder's metadata, or None if they cannot be read."""
+    import json
+
+    try:
+        return {n: json.loads((Path(models) / f"{n}.json").read_text())["weights_sha256"] for n in _MODEL_NAMES}
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
 
 
 def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Path:
@@ -257,13 +282,16 @@ def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Pat
     from phri_sim.online_report import online_section
 
     models = args.models if args.models is not None else _default_out("A", quick) / "models"
-    OnlineModels.load(models)  # fail early, with the reason and the command that makes them
+    _check_online_settings(
+        args, args.out if args.out is not None else _default_out(folder, quick), experiment, quick, models
+    )
+    loaded = OnlineModels.load(models)  # fail early, with the reason and the command that makes them
     config = OnlineConfig(update_every_steps=args.update_every, latency_steps=args.latency_steps)
-    _check_online_settings(args, args.out if args.out is not None else _default_out(folder, quick))
     out = run_collection(args, experiment, folder, quick, policy_factory=OnlinePolicyFactory(str(models), config))
     title = experiment.name
     section = online_section(load_run(out), title, args.update_every, args.latency_steps)
     section["models"] = str(models)
+    section["models_sha256"] = {n: getattr(loaded, n).meta["weights_sha256"] for n in _MODEL_NAMES}
     section["online_config"] = {
         "adaptation_threshold": config.adaptation_threshold,
         "vote_steps": config.vote_steps,
@@ -295,7 +323,8 @@ def main(argv: list[str] | None = None) -> int:
         _parser().error(
             f"unknown experiment {args.experiment!r}: expected {', '.join(known)}, quick or a .toml definition"
         )
-    if not [s for s in args.rerun_trials.split(",") if s.strip()] or args.rerun_trials.strip() == "0":
+    count = args.rerun_trials.strip()
+    if not [s for s in args.rerun_trials.split(",") if s.strip()] or (count.isdigit() and int(count) < 1):
         _parser().error("--rerun-trials names no trial: give a number of trials (at least 1) or trial ids")
     if args.experiment == "quick" and args.out is not None:
         _parser().error("--out does not apply to quick: it writes runs/A-quick, runs/B-quick and runs/C-quick")

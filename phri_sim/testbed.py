@@ -421,8 +421,8 @@ class Testbed:
         p[_P_FH_MAX] = cfg.safety.max_hand_force_n
         p[_P_FENV_MAX] = cfg.safety.max_env_force_n
         p[_P_STOP_MARGIN] = cfg.safety.joint_limit_margin_rad
-        # The IK's clamp never reaches into the stop's zone: a joint that nears its limit ends the trial with a
-        # reported protective stop instead of being clamped silently (the clamp is a backstop for a zero stop margin).
+        # The IK's clamp sits at or inside the stop's margin, so the stop acts first: a joint that nears its limit ends
+        # the trial with a reported protective stop instead of being clamped silently (the clamp is a backstop).
         p[_P_IK_MARGIN] = min(cfg.ik.joint_limit_margin_rad, cfg.safety.joint_limit_margin_rad)
         p[_P_QD_FACTOR] = cfg.safety.max_joint_speed_factor
         p[_P_SURFACE_X] = sim.workpiece_surface_x

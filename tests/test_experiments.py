@@ -162,6 +162,8 @@ def test_bad_task_geometry_and_trial_context():
         TaskGeometry(home, centre, 0.0, 4.0)
     with pytest.raises(ConfigError, match="three finite numbers"):
         TaskGeometry((0.8, 0.0), centre, 0.01, 4.0)
+    with pytest.raises(ConfigError, match="three finite numbers"):
+        TaskGeometry(("a", 0.0, 0.0), centre, 0.01, 4.0)
     with pytest.raises(ConfigError, match="dt_s"):
         TrialContext(dt_s=0.0)
     with pytest.raises(ConfigError, match="max_duration_s"):

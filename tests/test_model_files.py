@@ -194,7 +194,7 @@ def test_weights_that_do_not_fit_the_architecture(bad):
     _refused(bad, "detector.pt", r"cannot be loaded into its architecture \(Error\(s\) in loading state_dict")
 
 
-def test_every_truncation_and_byte_flip_is_a_model_file_error(good, bad):
+def test_truncations_and_byte_flips_never_escape_as_another_exception(good, bad):
     """Whatever torch.load raises on a damaged file (EOFError, IndexError, struct.error, KeyError...) is reported."""
     rng = random.Random(1)
     messages = []

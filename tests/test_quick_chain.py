@@ -68,7 +68,10 @@ def test_quick_chain_writes_one_recording_per_experiment(quick_runs):
     assert not (root / "rec.rrd").exists()
 
 
-def test_skip_existing_refuses_another_model_update_rate(quick_runs, capsys):
+def test_skip_existing_refuses_another_model_setting(quick_runs, capsys, tmp_path):
+    import json
+    import shutil
+
     from phri_sim.run_experiment import main
 
     before = (quick_runs["B"] / "summary.json").read_bytes()
@@ -76,4 +79,15 @@ def test_skip_existing_refuses_another_model_update_rate(quick_runs, capsys):
     args += ["--models", str(quick_runs["A"] / "models")]
     assert main([*args, "--update-every", "50"]) == 2
     assert "update_every_steps = 1, not 50" in capsys.readouterr().err
+    other = tmp_path / "other-models"  # the same folder, elsewhere, with another detector's checksum
+    shutil.copytree(quick_runs["A"] / "models", other)
+    meta = json.loads((other / "detector.json").read_text())
+    meta["weights_sha256"] = "0" * 64
+    (other / "detector.json").write_text(json.dumps(meta))
+    args[-1] = str(other)
+    assert main(args) == 2
+    assert "was run with other models" in capsys.readouterr().err
+    assert (quick_runs["B"] / "summary.json").read_bytes() == before
+    args[-1] = str(quick_runs["A"] / "models")  # the run's own settings: skipped, report rewritten, exit 0
+    assert main(args) == 0
     assert (quick_runs["B"] / "summary.json").read_bytes() == before

@@ -247,7 +247,8 @@ def _run_bytes(run_dir: Path) -> dict[str, bytes]:
     return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*")) if p.is_file()}
 
 
-def test_skip_existing_refuses_a_folder_that_holds_another_run(reference, tmp_path, capsys):
+def test_skip_existing_refuses_a_folder_that_holds_another_run(reference, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no runs/ here: the refusal must come before the models are looked for
     other = tmp_path / "U.toml"
     other.write_text(TINY.format(reps=2).replace('name = "T"', 'name = "U"'))
     before = _run_bytes(reference)
