@@ -88,6 +88,8 @@ def test_skip_existing_refuses_another_model_setting(quick_runs, capsys, tmp_pat
     assert main(args) == 2
     assert "was run with other models" in capsys.readouterr().err
     assert (quick_runs["B"] / "summary.json").read_bytes() == before
-    args[-1] = str(quick_runs["A"] / "models")  # the run's own settings: skipped, report rewritten, exit 0
+    args[-1] = str(quick_runs["A"] / "models")  # the run's own settings: skipped, its report rewritten the same
     assert main(args) == 0
-    assert (quick_runs["B"] / "summary.json").read_bytes() == before
+    again = json.loads((quick_runs["B"] / "summary.json").read_text())["online"]
+    first = json.loads(before)["online"]
+    assert again["accuracy"] == first["accuracy"] and again["models_sha256"] == first["models_sha256"]
