@@ -58,6 +58,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_parquet",
     "load_run",
+    "read_json",
     "read_signals",
     "read_trial_summary",
 ]
@@ -227,14 +228,19 @@ def load_run(path: str | Path) -> Run:
     missing = [c for c in TRIAL_COLUMNS if c not in trials.columns]
     if missing:
         raise DatasetError(f"{trials_path}: missing columns {missing}")
+    return Run(path=path, trials=trials, summary=read_json(path / "summary.json"), info=read_json(path / "run.json"))
 
-    def read_json(name: str) -> dict:
-        p = path / name
-        if not p.is_file():
-            return {}
-        try:
-            return json.loads(p.read_text())
-        except json.JSONDecodeError as exc:
-            raise DatasetError(f"{p}: malformed JSON ({exc})") from exc
 
-    return Run(path=path, trials=trials, summary=read_json("summary.json"), info=read_json("run.json"))
+def read_json(path: str | Path) -> dict:
+    """A run's JSON file (``summary.json``, ``run.json``) as a dict; ``{}`` if there is none.
+
+    Raises:
+        DatasetError: The file cannot be read or is not valid JSON.
+    """
+    p = Path(path)
+    if not p.is_file():
+        return {}
+    try:
+        return json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{p}: not readable as JSON ({exc})") from exc

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from phri_sim.errors import ModelFileError
 
-__all__ = ["assets_dir", "data_dir", "experiments_dir", "operators_dir"]
+__all__ = ["assets_dir", "data_dir", "experiments_dir", "file_in_the_way", "operators_dir"]
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 _FOLDERS = ("assets", "operators", "experiments")
@@ -49,3 +49,12 @@ def operators_dir() -> Path:
 def experiments_dir() -> Path:
     """The folder holding the definitions of Experiments A, B and C."""
     return data_dir("experiments")
+
+
+def file_in_the_way(path: Path) -> Path | None:
+    """The file, if any, that stops ``path`` from being (or becoming) a folder: ``path`` itself or the nearest
+    existing folder above it, when that is not a folder."""
+    for candidate in (path, *path.parents):
+        if candidate.exists():
+            return None if candidate.is_dir() else candidate
+    return None

@@ -22,7 +22,7 @@ from phri_sim._cli import OneLineParser
 from phri_sim.errors import PhriSimError
 from phri_sim.experiments import ExperimentDef, load_experiment
 from phri_sim.parallel import BACKENDS, default_workers
-from phri_sim.paths import experiments_dir
+from phri_sim.paths import experiments_dir, file_in_the_way
 from phri_sim.report import collection_summary, update_summary
 from phri_sim.runner import CollectionOptions, check_same_run, collect
 
@@ -102,11 +102,9 @@ def _check_rerun_path(path: Path) -> None:
     """Refuse a recording path that cannot be written, before the collection (not after it)."""
     if path.is_dir():
         raise PhriSimError(f"--rerun {path}: is a folder; give a file name such as trials.rrd")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise PhriSimError(f"--rerun {path}: {parent} is a file, not a folder")
-            return
+    blocking = file_in_the_way(path.parent)
+    if blocking is not None:
+        raise PhriSimError(f"--rerun {path}: {blocking} is a file, not a folder")
 
 
 def _rerun_path(args, folder: str, quick: bool) -> Path:
@@ -238,17 +236,12 @@ _MODEL_NAMES = ("detector", "estimator")
 def _check_online_settings(args, out: Path, experiment: ExperimentDef, quick: bool, models: Path) -> None:
     """With ``--skip-existing``, refuse a run in ``out`` that is another run, or whose models were others or ran at
     another update rate or latency than asked (checked before the models are loaded)."""
-    import json
+    from phri_sim.data import read_json
 
     if not (args.skip_existing and (out / "trials.parquet").is_file()):
         return
     check_same_run(out, experiment, CollectionOptions(seed=args.seed), quick)
-    if not (out / "summary.json").is_file():
-        return
-    try:
-        summary = json.loads((out / "summary.json").read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise PhriSimError(f"{out / 'summary.json'}: not readable ({exc})") from None
+    summary = read_json(out / "summary.json")
     online = summary.get("online", {}) if isinstance(summary, dict) else {}
     stored = online.get("online_config", {}) if isinstance(online, dict) else {}
     for key, asked in (("update_every_steps", args.update_every), ("latency_steps", args.latency_steps)):
@@ -323,8 +316,8 @@ def main(argv: list[str] | None = None) -> int:
         _parser().error(
             f"unknown experiment {args.experiment!r}: expected {', '.join(known)}, quick or a .toml definition"
         )
-    count = args.rerun_trials.strip()
-    if not [s for s in args.rerun_trials.split(",") if s.strip()] or (count.isdigit() and int(count) < 1):
+    rerun_ids = _explicit_rerun_ids(args)
+    if rerun_ids == [] or (rerun_ids is None and int(args.rerun_trials) < 1):
         _parser().error("--rerun-trials names no trial: give a number of trials (at least 1) or trial ids")
     if args.experiment == "quick" and args.out is not None:
         _parser().error("--out does not apply to quick: it writes runs/A-quick, runs/B-quick and runs/C-quick")
@@ -359,8 +352,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.experiment == "A":
             out = run_collection(args, definitions[0], "A", args.quick)
             run_learning(args, out, args.quick)
-        elif args.experiment in ("B", "C") or set(definitions[0].controllers) & {"C2", "C3"}:
-            # B, C or a variant of them: the learned models online
+        elif online:  # B, C or a variant of them: the learned models online
             run_online(args, definitions[0], _folder(args.experiment), args.quick)
         else:
             run_collection(args, definitions[0], _folder(args.experiment), args.quick)

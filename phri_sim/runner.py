@@ -25,6 +25,7 @@ from phri_sim.driving_stats import driving_trial_stats
 from phri_sim.errors import DatasetError, PhriSimError
 from phri_sim.experiments import ExperimentDef, TrialSpec
 from phri_sim.parallel import check_backend, imap_unordered
+from phri_sim.paths import file_in_the_way
 from phri_sim.safety import SafetyLimits
 from phri_sim.subjects import SubjectParams, load_subjects
 from phri_sim.testbed import TestbedConfig
@@ -169,11 +170,9 @@ _SAME_RUN_KEYS = ("experiment", "quick", "seed", "trial_ids", "spindle")
 
 def _check_folder(out: Path) -> None:
     """Refuse an output path that is, or lies under, a file (before anything is deleted or written)."""
-    for path in (out, *out.parents):
-        if path.exists():
-            if not path.is_dir():
-                raise DatasetError(f"{out}: {path} is a file, not a folder; choose another --out")
-            return
+    blocking = file_in_the_way(out)
+    if blocking is not None:
+        raise DatasetError(f"{out}: {blocking} is a file, not a folder; choose another --out")
 
 
 def _previous_run(run_json: Path) -> dict:
@@ -187,6 +186,14 @@ def _previous_run(run_json: Path) -> dict:
     return previous
 
 
+def _refuse_another_run(out: Path, info: dict, advice: str) -> None:
+    """Refuse when the run described by ``out/run.json`` is not the one described by ``info``."""
+    previous = _previous_run(out / "run.json")
+    for key in _SAME_RUN_KEYS:
+        if previous.get(key) != info[key]:
+            raise DatasetError(f"{out} holds a different run ({key} differs); {advice}, or choose another --out")
+
+
 def check_same_run(out: Path, experiment: ExperimentDef, options: CollectionOptions, quick: bool) -> None:
     """Refuse when the run in ``out`` is not the one these options would collect (another experiment, seed, ...).
 
@@ -194,13 +201,7 @@ def check_same_run(out: Path, experiment: ExperimentDef, options: CollectionOpti
         DatasetError: It differs, or its ``run.json`` is missing or unreadable.
     """
     info = _run_info(experiment, experiment.trials(options.seed), options, quick)
-    previous = _previous_run(out / "run.json")
-    for key in _SAME_RUN_KEYS:
-        if previous.get(key) != info[key]:
-            raise DatasetError(
-                f"{out} holds a different run ({key} differs); use the same options as that run, or choose another "
-                "--out"
-            )
+    _refuse_another_run(out, info, "use the same options as that run")
 
 
 def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
@@ -218,13 +219,7 @@ def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
                 else:
                     target.unlink(missing_ok=True)
         elif options.resume:
-            previous = _previous_run(run_json)
-            for key in _SAME_RUN_KEYS:
-                if previous.get(key) != info[key]:
-                    raise DatasetError(
-                        f"{out} holds a different run ({key} differs); resume it with the same options, or choose "
-                        "another --out"
-                    )
+            _refuse_another_run(out, info, "resume it with the same options")
         else:
             raise DatasetError(f"{out} already holds a run: pass --resume to finish it, or --overwrite to start over")
     (out / "signals").mkdir(parents=True, exist_ok=True)
