@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import NoReturn
 
-__all__ = ["OneLineParser"]
+__all__ = ["OneLineParser", "names_list"]
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -17,3 +17,23 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"error: {message} (see --help)\n")
+
+
+def names_list(parser: argparse.ArgumentParser, flag: str, text: str, example: str) -> list[str]:
+    """The names of a comma-separated option (``--subjects S1,S2``), stripped; a usage error (exit 2) for a list
+    that names nothing, holds an empty name (``S1,,S2`` is a typo, not two names) or names one twice.
+
+    Args:
+        parser: The parser whose ``error()`` reports the problem.
+        flag: The option's name, for the message.
+        text: The option's value.
+        example: A valid value, shown in the message.
+    """
+    names = [name.strip() for name in text.split(",")]
+    if not any(names):  # "", "," and the like
+        parser.error(f"{flag} {text!r} names nothing: give comma-separated names, e.g. {example}")
+    if "" in names:
+        parser.error(f"{flag} {text!r} has an empty name: give comma-separated names, e.g. {example}")
+    if len(set(names)) < len(names):
+        parser.error(f"{flag} {text!r} names one twice")
+    return names

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pandas as pd
 
-from phri_sim._cli import OneLineParser
+from phri_sim._cli import OneLineParser, names_list
 from phri_sim.driving_stats import calibration_table, driving_trial_stats, format_calibration
 from phri_sim.errors import PhriSimError
 from phri_sim.experiments import load_experiment
@@ -89,14 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.reps < 1 or (args.workers is not None and args.workers < 1):
         parser.error("--reps and --workers must be at least 1")
-    subjects = None
-    if args.subjects is not None:
-        # "--subjects ," or "" must not be read as a subject named "" (nor fall back to all subjects)
-        subjects = [name.strip() for name in args.subjects.split(",") if name.strip()]
-        if not subjects:
-            parser.error(f"--subjects {args.subjects!r} names no subject: give comma-separated names, e.g. S1,S2")
-        if len(set(subjects)) < len(subjects):
-            parser.error(f"--subjects {args.subjects!r} names a subject twice")
+    # "--subjects ," or "" must not be read as a subject named "" (nor fall back to all subjects)
+    subjects = None if args.subjects is None else names_list(parser, "--subjects", args.subjects, "S1,S2")
     try:
         targets, per, counts = calibrate(
             "A",

@@ -79,13 +79,21 @@ DPI_RANGE: tuple[int, int] = (30, 600)
 
 
 def _load(path: Path | None, name: str, note: Callable[[str], None]) -> Run | None:
+    """The run at ``path`` for the figures of Experiment ``name`` ("B (latency study)": of B), or None (noted) if it
+    cannot be read or is a run of another experiment (an A run given as ``--b`` would draw B's figures from A)."""
     if path is None:
         return None
     try:
-        return load_run(path)
+        run = load_run(path)
     except DatasetError as exc:
         note(f"skipping Experiment {name}: {exc}")
         return None
+    expected = name.split()[0]
+    found = run.info.get("experiment") or "/".join(sorted(set(run.trials.experiment.astype(str))))
+    if found != expected:
+        note(f"skipping Experiment {name}: {path} holds a run of Experiment {found or 'nothing'}, not {expected}")
+        return None
+    return run
 
 
 def _online(run: Run) -> Run:
@@ -102,6 +110,17 @@ def _online(run: Run) -> Run:
         except DatasetError:
             continue
     raise DatasetError(f"{run.path}: no completed trial has readable signals")
+
+
+def _c_beside_b(b: Run | None, c: Run, note: Callable[[str], None]) -> dict[str, Run]:
+    """The runs of ``C_vs_B_cm_regression``: C (required), and B beside it if B has what the panels show."""
+    runs = {}
+    if b is not None:
+        try:
+            runs["Experiment B"] = _online(b)
+        except DatasetError as exc:
+            note(f"C_vs_B_cm_regression without Experiment B: {exc}")
+    return runs | {"Experiment C": _online(c)}
 
 
 def _spindle_label(run: Run) -> str:
@@ -137,11 +156,7 @@ def _figures(
         yield "B_contact_oscillations", lambda: plotting.plot_contact_oscillations(b)
         yield "B_adaptation", lambda: plotting.plot_adaptation(b)
     if c is not None:
-        runs = {"Experiment B": b, "Experiment C": c} if b is not None else {"Experiment C": c}
-        yield (
-            "C_vs_B_cm_regression",
-            lambda: plotting.plot_cm_regression_compare({label: _online(run) for label, run in runs.items()}),
-        )
+        yield "C_vs_B_cm_regression", lambda: plotting.plot_cm_regression_compare(_c_beside_b(b, c, note))
     if b_rates:
         yield "B_update_rates", lambda: plotting.plot_update_rate_study(b_rates)
     if b_latencies:
@@ -168,7 +183,8 @@ def write_figures(
     """Write the figures of the given runs into ``out`` as PNG files.
 
     Args:
-        a, b, c: Run directories of Experiments A, B and C; ``None`` (or a missing run) skips its figures.
+        a, b, c: Run directories of Experiments A, B and C; ``None`` (or a missing run, or a run of another
+            experiment) skips its figures.
         out: Output folder (created).
         dpi: Resolution of the PNG files.
         note: Called with a line for each thing skipped and each file written (default: print to stderr).

@@ -160,6 +160,7 @@ class OnlinePolicy(DampingPolicy):
         self._levels = levels
         self._allocate(self.config.max_steps)
         self._k = 0
+        self._t0 = math.nan  # time of the first step, for the control-period check
         self._counts = np.zeros(4, dtype=np.int64)
         self._votes: deque[int] = deque()
         self._raw = 0

@@ -9,9 +9,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from phri_sim import bench, calibrate, figures, subjects
+from phri_sim import bench, calibrate, figures
 from phri_sim._cli import OneLineParser
 from phri_sim.data import TRIAL_COLUMNS, atomic_write_parquet
+from phri_sim.subjects import __main__ as subjects
 
 
 def _error_line(capsys) -> str:
@@ -113,7 +114,7 @@ def test_bench_fails_on_the_models_folder_given(no_benchmark, capsys):
         (["--seed", "-1", "--names", "S9"], "--seed"),
         (["--seed", "1", "--names", "a b,c]"], "'a b', 'c]'"),
         (["--seed", "1", "--names", "S9.x"], "'S9.x'"),
-        (["--seed", "1", "--names", ","], "empty name"),
+        (["--seed", "1", "--names", ","], "names nothing"),
         (["--seed", "1", "--names", "S9,,S10"], "empty name"),
         (["--seed", "1", "--names", "S9,S9"], "twice"),
     ],
@@ -141,7 +142,7 @@ def no_calibration(monkeypatch):
 
 
 @pytest.mark.parametrize(
-    ("names", "expected"), [(",", "names no subject"), ("", "names no subject"), ("S1,S1", "twice")]
+    ("names", "expected"), [(",", "names nothing"), ("", "names nothing"), ("S1,,S2", "empty name"), ("S1,S1", "twice")]
 )
 def test_calibrate_refuses_an_empty_or_repeated_subject_list(names, expected, no_calibration, capsys):
     assert expected in _usage_error(capsys, calibrate.main, ["--subjects", names, "--no-progress"])
@@ -151,12 +152,12 @@ def test_calibrate_refuses_an_empty_or_repeated_subject_list(names, expected, no
 # figures
 
 
-def _run(path, online: bool = True, signals: str = "good"):
-    """A one-trial run directory: of B or C (``online``, with the detector's confusion counts) or of A; its signals
-    file ``good`` (with progress estimates), ``corrupt`` or ``missing``."""
-    trial_id = "C-S6-L18-BR-I4-C3-r1"
+def _run(path, online: bool = True, signals: str = "good", experiment: str = "C"):
+    """A one-trial run directory of ``experiment``: with the detector's confusion counts (``online``, as B and C
+    have) or without (as A); its signals file ``good`` (with progress estimates), ``corrupt`` or ``missing``."""
+    trial_id = f"{experiment}-S6-L18-BR-I4-C3-r1"
     row = {column: 0.0 for column in TRIAL_COLUMNS}
-    row |= {"trial_id": trial_id, "experiment": "C", "subject": "S6", "corner": "BR", "controller": "C3"}
+    row |= {"trial_id": trial_id, "experiment": experiment, "subject": "S6", "corner": "BR", "controller": "C3"}
     row |= {"status": "ok", "error": "", "hit": True, "seed": 1, "rep": 1}
     if online:
         row["online_confusion"] = list(np.diag([50, 40, 30, 20]).ravel())
@@ -208,6 +209,26 @@ def test_figures_skips_a_c_variant_that_is_not_an_online_run(tmp_path, capsys):
     assert "Traceback" not in err
     assert f"skipping C_spindle_variants: {a} has no online detections" in err
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["C_vs_B_cm_regression.png"]
+
+
+def test_figures_draws_no_b_figure_from_a_run_of_another_experiment(tmp_path, capsys):
+    a = _run(tmp_path / "A", online=False, experiment="A")
+    c = _run(tmp_path / "C")
+    assert _figures(tmp_path, "--b", str(a), "--c", str(c), "--b-latencies", str(c), "--dpi", "30") == 0
+    err = capsys.readouterr().err
+    assert f"skipping Experiment B: {a} holds a run of Experiment A, not B" in err
+    assert f"skipping Experiment B (latency study): {c} holds a run of Experiment C, not B" in err
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["C_vs_B_cm_regression.png"]
+
+
+def test_figures_draws_c_alone_when_b_lacks_what_its_panels_show(tmp_path, capsys):
+    b = _run(tmp_path / "B", signals="corrupt", experiment="B")
+    c = _run(tmp_path / "C")
+    assert _figures(tmp_path, "--b", str(b), "--c", str(c), "--dpi", "30") == 0
+    err = capsys.readouterr().err
+    assert f"C_vs_B_cm_regression without Experiment B: {b}: no completed trial has readable signals" in err
+    assert "skipping C_vs_B_cm_regression" not in err
+    assert "C_vs_B_cm_regression.png" in [p.name for p in (tmp_path / "out").iterdir()]
 
 
 @pytest.mark.parametrize("signals", ["corrupt", "missing"])

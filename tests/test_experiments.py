@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import fields, replace
+
 import numpy as np
 import pytest
 
@@ -150,6 +152,29 @@ def test_c_variant_with_the_drill_switched_on_at_go_pairs_with_c():
     a, b = c.trials(0), variant.trials(0)
     assert [(s.trial_id, s.seed) for s in a] == [(s.trial_id, s.seed) for s in b]
     assert all(s.spindle.switch_on == "go" for s in b)
+
+
+STUDIES = sorted((experiments_dir() / "studies").glob("*.toml"))
+
+
+def test_the_study_definitions_are_there():
+    assert [p.stem for p in STUDIES] == ["C-no-vibration", "C-on-spring", "C-spindle-grab"]
+
+
+@pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
+def test_every_study_of_c_pairs_with_c_and_changes_one_thing(path):
+    """The README's sensitivity studies of C: the same trials (ids and seeds), one condition changed."""
+    c, study = load_experiment("C"), load_experiment(path)
+    assert [(s.trial_id, s.seed) for s in c.trials(0)] == [(s.trial_id, s.seed) for s in study.trials(0)]
+    changed = {
+        "C-spindle-grab": study.workpiece == "drill" and study.spindle == replace(c.spindle, switch_on="grab"),
+        "C-no-vibration": study.workpiece == "drill"
+        and study.spindle == replace(c.spindle, unbalance_kg_m=0.0, lip_fraction=0.0, noise_fraction=0.0),
+        "C-on-spring": study.workpiece == "spring",  # the spindle's settings act on the board only
+    }
+    assert changed[path.stem]
+    rest = [f.name for f in fields(c) if f.name not in ("description", "workpiece", "spindle")]
+    assert [getattr(study, name) for name in rest] == [getattr(c, name) for name in rest]
 
 
 def test_bad_task_geometry_and_trial_context():

@@ -136,8 +136,12 @@ def test_architecture_of_the_wrong_type(bad, value, match):
             f"architecture is for {N + 1} features",
         ),
         (architecture("cnn", N, len(SUBTASK_NAMES), 50), "architecture is for 3 features and 50 steps"),
+        (
+            architecture("lstm", N, len(SUBTASK_NAMES) + 1, DETECTOR_WINDOW.steps),
+            f"architecture has {len(SUBTASK_NAMES) + 1} outputs, expected {len(SUBTASK_NAMES)} \\(one per class\\)",
+        ),
     ],
-    ids=["features", "steps"],
+    ids=["features", "steps", "outputs"],
 )
 def test_architecture_for_another_window(tmp_path, arch, match):
     """Weights that match their architecture, but not the window the model is deployed on."""
@@ -214,3 +218,22 @@ def test_truncations_and_byte_flips_never_escape_as_another_exception(good, bad)
                 messages.append(str(exc))
     assert messages
     assert all("\n" not in m and str(bad / "detector.pt") in m for m in messages), messages
+
+
+@pytest.mark.parametrize("file", ["detector.json", "detector.pt"])
+def test_a_file_that_cannot_be_read(bad, monkeypatch, file):
+    """An I/O error (no permission, a vanished file) is a ModelFileError; chmod would not do as root, as in CI."""
+    read_text, read_bytes = Path.read_text, Path.read_bytes
+
+    def refuse(method):
+        def read(self, *args, **kwargs):
+            if self.name == file:
+                raise PermissionError(13, "Permission denied", str(self))
+            return method(self, *args, **kwargs)
+
+        return read
+
+    monkeypatch.setattr(Path, "read_text", refuse(read_text))
+    monkeypatch.setattr(Path, "read_bytes", refuse(read_bytes))
+    message = _refused(bad, file, "is not readable")
+    assert "Permission denied" in message

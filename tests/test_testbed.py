@@ -170,3 +170,38 @@ def test_spindle_vibration_on_the_tool_sensor_only_once_the_motor_runs():
     spring = Testbed(TestbedConfig(scene=FAR), np.random.default_rng(3))
     spring.start_spindle()
     assert not spring.spindle_running
+
+
+def _bit_touches_workpiece(sim: Simulation) -> bool:
+    """From MuJoCo's contact list: a contact of the bit with any geom of the workpiece's subtree."""
+    model, data = sim.model, sim.data
+    bit = model.geom("bit_collision").id
+    subtree = {b for b in range(model.nbody) if _in_subtree(model, b, model.body("workpiece").id)}
+    pairs = ((int(c.geom1), int(c.geom2)) for c in data.contact[: data.ncon])
+    return any(bit in (g1, g2) and model.geom_bodyid[g2 if g1 == bit else g1] in subtree for g1, g2 in pairs)
+
+
+def _in_subtree(model, body: int, root: int) -> bool:
+    while body not in (root, 0):
+        body = int(model.body_parentid[body])
+    return body == root
+
+
+@pytest.mark.parametrize("workpiece", ["spring", "drill"])
+def test_simulation_accessors_agree_with_mujoco(workpiece, rng):
+    """Simulation's state accessors against MuJoCo's named access and contact list, in free space and pressed."""
+    testbed = Testbed(TestbedConfig(scene=SceneConditions(workpiece=workpiece, lp_m=0.10)), rng)
+    sim = testbed.sim
+    assert not sim.in_contact() and not _bit_touches_workpiece(sim)
+    run(testbed, lambda t: [15.0, 0.0, 0.0], 4.0)  # reach the workpiece and press on it
+    sim.sense()
+    np.testing.assert_array_equal(sim.tip_position, sim.data.site("tip").xpos)
+    assert sim.in_contact() and _bit_touches_workpiece(sim)
+    assert not sim.arm_touches_workpiece()
+    assert sim.workpiece_surface_x == pytest.approx(sim.model.body("workpiece").pos[0])
+    depth = sim.data.joint("cut_depth").qpos[0] if workpiece == "drill" else 0.0
+    assert sim.hole_depth_m == depth and (workpiece == "spring" or depth > 0.001)  # the running bit cut in
+    assert sim.all_warnings() == {} and sim.new_warnings() == 0
+    sim.apply_hand_force(np.array([1.0, 2.0, 3.0]))
+    np.testing.assert_array_equal(sim.data.body("handle").xfrc_applied[:3], [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(sim.home_qpos, sim.model.key("home").qpos[:7])

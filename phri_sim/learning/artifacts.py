@@ -106,6 +106,8 @@ def load_model(
             raise ModelFileError(f"model file {p} not found; {_HINT}")
     try:
         meta = json.loads(meta_path.read_text())
+    except OSError as exc:  # no permission, a file that vanished, an I/O error
+        raise ModelFileError(f"{meta_path} is not readable ({_reason(exc)}); {_HINT}") from exc
     except (ValueError, RecursionError) as exc:  # bad JSON or UTF-8, numbers too long, nesting too deep
         raise ModelFileError(f"{meta_path} is corrupt ({exc}); {_HINT}") from exc
     if not isinstance(meta, dict):
@@ -130,8 +132,19 @@ def load_model(
             f"{meta_path}: architecture is for {_short(arch.get('features'))} features and "
             f"{_short(arch.get('steps'))} steps, expected the window's {n} and {window.steps}; {_HINT}"
         )
+    # A detector with another number of outputs than classes would index its classes wrongly; an estimator has one.
+    per_class = isinstance(meta.get("classes"), list)
+    outputs = len(meta["classes"]) if per_class else 1
+    if arch.get("outputs") != outputs:
+        raise ModelFileError(
+            f"{meta_path}: architecture has {_short(arch.get('outputs'))} outputs, expected {outputs} "
+            f"({'one per class' if per_class else 'one progress value'}); {_HINT}"
+        )
     normalizer = _normalizer(meta_path, meta.get("normalization"), n)
-    weights = weights_path.read_bytes()
+    try:
+        weights = weights_path.read_bytes()
+    except OSError as exc:
+        raise ModelFileError(f"{weights_path} is not readable ({_reason(exc)}); {_HINT}") from exc
     if hashlib.sha256(weights).hexdigest() != meta.get("weights_sha256"):
         raise ModelFileError(f"{weights_path} does not match the checksum in {meta_path.name} (corrupt?); {_HINT}")
     if not weights:

@@ -20,7 +20,7 @@ import numpy as np
 from phri_sim.errors import ConfigError
 from phri_sim.paths import operators_dir
 
-__all__ = ["Population", "SubjectParams", "load_population", "load_subjects", "subject"]
+__all__ = ["Population", "SubjectParams", "load_population", "load_subjects", "subject", "to_toml"]
 
 
 @dataclass(frozen=True)
@@ -341,55 +341,3 @@ def to_toml(params: SubjectParams, note: str = "") -> str:
     for key in _NUMERIC_FIELDS:
         lines.append(f"{key} = {float(getattr(params, key))!r}")
     return "\n".join(lines) + "\n"
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m phri_sim.subjects list | sample --seed N --names A,B``."""
-    import re
-    import sys
-
-    from phri_sim._cli import OneLineParser
-
-    parser = OneLineParser(prog="python -m phri_sim.subjects", description="List or sample virtual subjects.")
-    sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("list", help="the named subjects and their main traits")
-    sample = sub.add_parser("sample", help="draw new subjects from the population model; prints TOML")
-    sample.add_argument("--seed", type=int, required=True, help="seed of the draw (0 or more)")
-    sample.add_argument(
-        "--names", type=str, required=True, help="comma-separated names of the new subjects (letters, digits, _ and -)"
-    )
-    args = parser.parse_args(argv)
-    names = []
-    if args.command == "sample":
-        if args.seed < 0:  # numpy refuses negative seeds
-            parser.error(f"--seed must be 0 or more, not {args.seed}")
-        names = [name.strip() for name in args.names.split(",")]
-        # Each name becomes a [subjects.<name>] header: a bare TOML key, or the output would not parse.
-        if "" in names:
-            parser.error(f"--names {args.names!r} has an empty name: give comma-separated names, e.g. S6,S7")
-        bad = [name for name in names if not re.fullmatch(r"[A-Za-z0-9_-]+", name)]
-        if bad:
-            parser.error(f"--names: names are letters, digits, _ and -, not {', '.join(map(repr, bad))}")
-        if len(set(names)) < len(names):
-            parser.error(f"--names: {args.names!r} names a subject twice")
-    try:
-        if args.command == "list":
-            for s in load_subjects().values():
-                print(
-                    f"{s.name}: plans {s.planned_duration_s(3, 0.2):.1f} s at IoD 3 and "
-                    f"{s.planned_duration_s(5, 0.2):.1f} s at IoD 5 (0.2 m); peak at "
-                    f"{100 * (s.profile_rise - 1) / (s.profile_rise + s.profile_decay - 2):.0f} % of the primary"
-                )
-            return 0
-        population = load_population()
-        rng = np.random.default_rng(args.seed)
-        for name in names:
-            print(to_toml(population.sample(rng, name), f"drawn from population.toml, seed {args.seed}"))
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
