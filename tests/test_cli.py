@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tomllib
 
 import numpy as np
@@ -121,6 +123,16 @@ def test_bench_fails_on_the_models_folder_given(no_benchmark, capsys):
 )
 def test_subjects_sample_refuses_bad_seeds_and_names(argv, expected, capsys):
     assert expected in _usage_error(capsys, subjects.main, ["sample", *argv])
+
+
+def test_python_m_subjects_prints_no_warning():
+    """``-m`` on a module that ``import phri_sim`` already loaded prints runpy's RuntimeWarning first."""
+    result = subprocess.run(
+        [sys.executable, "-W", "error::RuntimeWarning", "-m", "phri_sim.subjects", "list"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 0 and result.stderr == "", result.stderr
+    assert result.stdout.startswith("S1: plans")
 
 
 def test_subjects_sample_prints_toml_with_the_names(capsys):

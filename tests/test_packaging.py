@@ -27,6 +27,7 @@ def test_wheel_contains_the_data_folders(tmp_path):
     for path in ("phri_sim/_data/assets/iiwa7/iiwa7.xml", "phri_sim/_data/assets/iiwa7/scene_spring.xml",
                  "phri_sim/_data/assets/iiwa7/scene_drill.xml", "phri_sim/_data/operators/subjects.toml",
                  "phri_sim/_data/operators/population.toml", "phri_sim/_data/experiments/A.toml",
+                 "phri_sim/_data/experiments/studies/C-on-spring.toml", "phri_sim/subjects/__main__.py",
                  "phri_sim/py.typed"):  # fmt: skip
         assert path in names, path
 
