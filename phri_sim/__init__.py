@@ -6,7 +6,8 @@ handle, two force/torque sensors and a drill, under 500 Hz admittance control, g
 toward a spring workpiece or a plywood board.
 
 The flat API below covers the common uses; the submodules hold the rest. Command-line entry points:
-``python -m phri_sim.run_experiment {A,B,C,quick}``, ``python -m phri_sim.calibrate``, ``python -m phri_sim.bench``.
+``python -m phri_sim.run_experiment {A,B,C,quick}``, ``python -m phri_sim.calibrate``, ``python -m phri_sim.bench``,
+``python -m phri_sim.figures``, ``python -m phri_sim.subjects {list,sample}``.
 """
 
 from phri_sim._version import __version__
