@@ -93,7 +93,11 @@ class DampingSchedule:
         return self._target
 
     def set_target(self, target_ns_per_m: float, t_s: float) -> None:
-        """Start moving to ``target_ns_per_m`` at time ``t_s`` [s]; a no-op if it is already the target."""
+        """Start moving to ``target_ns_per_m`` at time ``t_s`` [s]; a no-op if it is already the target.
+
+        A new target during a transition starts a full cubic from the present value: b stays continuous, its rate
+        restarts from zero (the paper does not say how a change that interrupts another is blended).
+        """
         if target_ns_per_m == self._target:
             return
         if not (math.isfinite(target_ns_per_m) and target_ns_per_m > 0):

@@ -87,8 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--subjects", type=str, default=None, help="comma-separated subset (default: A's five)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs, CI)")
     args = parser.parse_args(argv)
-    if args.reps < 1 or (args.workers is not None and args.workers < 1):
-        parser.error("--reps and --workers must be at least 1")
+    if not 1 <= args.reps <= 100 or (args.workers is not None and args.workers < 1):
+        parser.error("--reps must be in [1, 100] and --workers at least 1")
     # "--subjects ," or "" must not be read as a subject named "" (nor fall back to all subjects)
     subjects = None if args.subjects is None else names_list(parser, "--subjects", args.subjects, "S1,S2")
     try:

@@ -235,12 +235,15 @@ def read_json(path: str | Path) -> dict:
     """A run's JSON file (``summary.json``, ``run.json``) as a dict; ``{}`` if there is none.
 
     Raises:
-        DatasetError: The file cannot be read or is not valid JSON.
+        DatasetError: The file cannot be read, is not valid JSON, or holds no JSON object.
     """
     p = Path(path)
     if not p.is_file():
         return {}
     try:
-        return json.loads(p.read_text())
+        value = json.loads(p.read_text())
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DatasetError(f"{p}: not readable as JSON ({exc})") from exc
+    if not isinstance(value, dict):
+        raise DatasetError(f"{p}: not a run's JSON file (a JSON {type(value).__name__}, not an object)")
+    return value

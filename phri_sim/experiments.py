@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import hashlib
 import itertools
-import math
 import re
 import tomllib
 from dataclasses import dataclass, field, fields, replace
@@ -164,13 +163,17 @@ class ExperimentDef:
             raise ConfigError(f"{where}: workpiece must be 'spring' or 'drill', not {self.workpiece!r}")
         if self.workpiece != "drill" and self.spindle != SpindleConfig():
             raise ConfigError(f"{where}: a [spindle] table needs workpiece = 'drill'")
+        for key, values in (("lp_cm", self.lp_cm), ("iod", self.iod), ("square_cm", (self.square_cm,))):
+            for value in values:
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise ConfigError(f"{where}: {key} must hold numbers, not {value!r}")
         for lp in self.lp_cm:
-            if not (isinstance(lp, int | float) and 5.0 <= lp <= 30.0):
+            if not 5.0 <= lp <= 30.0:
                 raise ConfigError(f"{where}: L_p = {lp!r} cm is outside [5, 30] cm")
-        if not (isinstance(self.square_cm, int | float) and 0.0 < self.square_cm <= 24.0):
+        if not 0.0 < self.square_cm <= 24.0:
             raise ConfigError(f"{where}: square_cm = {self.square_cm!r} must be in (0, 24] cm")
         for iod in self.iod:
-            if not (isinstance(iod, int | float) and 1.0 <= iod <= 7.0):
+            if not 1.0 <= iod <= 7.0:
                 raise ConfigError(f"{where}: IoD = {iod!r} is outside [1, 7] bits")
         bad = [c for c in self.corners if c not in CORNERS]
         if bad or not self.corners:
@@ -253,6 +256,9 @@ def load_experiment(name_or_path: str | Path) -> ExperimentDef:
     if path.suffix != ".toml":
         path = experiments_dir() / f"{name_or_path}.toml"
     if not path.is_file():
+        if Path(name_or_path).suffix == ".toml":
+            what = "is a folder" if path.is_dir() else "does not exist"
+            raise ConfigError(f"experiment definition {path} {what}")
         known = sorted(p.stem for p in experiments_dir().glob("*.toml"))
         raise ConfigError(f"unknown experiment {str(name_or_path)!r}; known: {', '.join(known)}")
     try:
@@ -272,13 +278,12 @@ def load_experiment(name_or_path: str | Path) -> ExperimentDef:
     for key, value in quick.items():
         if key != "repetitions":
             _as_tuple(value, f"quick.{key}", path)
-    square = doc["square_cm"]
     return ExperimentDef(
         name=doc["name"],
         description=str(doc.get("description", "")),
         workpiece=doc["workpiece"],
         lp_cm=_as_tuple(doc["lp_cm"], "lp_cm", path),
-        square_cm=square if isinstance(square, int | float) and not isinstance(square, bool) else math.nan,
+        square_cm=doc["square_cm"],
         corners=_as_tuple(doc["corners"], "corners", path),
         iod=_as_tuple(doc["iod"], "iod", path),
         repetitions=doc["repetitions"],

@@ -6,7 +6,8 @@ Usage::
 
 Each run defaults to its quick run (``runs/A-quick`` and so on, relative to the current folder). A run that is
 missing is skipped with a note, and so is a figure whose data the run lacks (the cross-validation figures need
-``cv_results.parquet``); the command fails only when it writes nothing. The figures are those of the notebooks
+``cv_results.parquet``); the command fails (exit 1) when it writes nothing, or when a study figure asked for
+(``--b-rates``, ``--b-latencies``, ``--c-variant``) is not written. The figures are those of the notebooks
 (:mod:`phri_sim.plotting` draws them):
 
 ==================================  ===================================================================
@@ -52,6 +53,7 @@ from phri_sim._cli import OneLineParser
 from phri_sim.data import Run, load_run
 from phri_sim.drilling import SPINDLE_SWITCH_ON
 from phri_sim.errors import DatasetError
+from phri_sim.paths import file_in_the_way
 
 __all__ = ["FIGURE_NAMES", "STUDY_FIGURE_NAMES", "main", "write_figures"]
 
@@ -248,8 +250,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:  # a huge one renders gigapixel images (MemoryError)
         p.error(f"--dpi must be in [{DPI_RANGE[0]}, {DPI_RANGE[1]}], not {args.dpi}")
-    if args.out.exists() and not args.out.is_dir():
-        p.error(f"--out {args.out} is a file, not a folder")
+    blocking = file_in_the_way(args.out)
+    if blocking is not None:
+        p.error(f"--out {args.out}: {blocking} is a file, not a folder")
     try:
         args.out.mkdir(parents=True, exist_ok=True)  # now, not after the runs are read
     except OSError as exc:
@@ -268,6 +271,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("no figure written: no run could be read, or none had the data of a figure", file=sys.stderr)
         return 1
     print(f"{len(written)} figures in {args.out}")
+    asked = {"B_update_rates": args.b_rates, "B_latencies": args.b_latencies, "C_spindle_variants": args.c_variant}
+    missing = [name for name, given in asked.items() if given and args.out / f"{name}.png" not in written]
+    if missing:
+        print(f"not written, though asked for: {', '.join(missing)} (see the lines above)", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -208,7 +208,6 @@ def _hand_force(
     target_p: np.ndarray,
     target_v: np.ndarray,
     target_a: np.ndarray,
-    aim: np.ndarray,
     push_force: float,
     p: np.ndarray,
     v: np.ndarray,
@@ -503,9 +502,7 @@ class VirtualSubject:
             if cues.go_s is None or t < cues.go_s + self._rt_go:
                 transient = self._grip_peak * math.exp(-(t - self.t_grip) / par.grip_tau_s)
                 target = self._hold_at + self._grip_dir * (transient / par.hand_stiffness_n_per_m)
-                return self._apply(
-                    _K_HOLD, 0, target, self._zero3, self._zero3, self._aim, 0.0, p_now, v_now, depth, noise
-                )
+                return self._apply(_K_HOLD, 0, target, self._zero3, self._zero3, 0.0, p_now, v_now, depth, noise)
             self._start_driving(t, p_now)
             mode = self.mode
 
@@ -562,9 +559,7 @@ class VirtualSubject:
                 plan = self._plan
                 target_p, target_v, target_a = plan.pos[0], plan.vel[0], plan.acc[0]
             vision = 1 if plan.t0 + self._plan_clock >= plan.vision_from_s and not self._aligning else 0
-            return self._apply(
-                _K_TRACK, vision, target_p, target_v, target_a, self._aim, 0.0, p_now, v_now, depth, noise
-            )
+            return self._apply(_K_TRACK, vision, target_p, target_v, target_a, 0.0, p_now, v_now, depth, noise)
 
         if mode == Mode.PUSHING:
             if cues.progress_bar:
@@ -579,19 +574,17 @@ class VirtualSubject:
             target = self._touch_at + self._normal * intended
             speed = par.push_speed_mps if intended < goal_depth else 0.0
             push = par.feedforward_gain * (self._hs[_S_KHAT] * intended + self._hs[_S_BHAT] * speed)
-            return self._apply(
-                _K_PUSH, 0, target, self._normal * speed, self._zero3, self._aim, push, p_now, v_now, depth, noise
-            )
+            return self._apply(_K_PUSH, 0, target, self._normal * speed, self._zero3, push, p_now, v_now, depth, noise)
 
         # RETRACTING: pull straight back by 3 cm at 5 cm/s.
         back = min(0.03, 0.05 * (t - self._retract_s))
         target = self._retract_from - self._normal * back
         vel = -self._normal * (0.05 if back < 0.03 else 0.0)
-        return self._apply(_K_TRACK, 0, target, vel, self._zero3, self._aim, 0.0, p_now, v_now, depth, noise)
+        return self._apply(_K_TRACK, 0, target, vel, self._zero3, 0.0, p_now, v_now, depth, noise)
 
-    def _apply(self, kind, vision, target_p, target_v, target_a, aim, push, p_now, v_now, depth, noise) -> np.ndarray:
+    def _apply(self, kind, vision, target_p, target_v, target_a, push, p_now, v_now, depth, noise) -> np.ndarray:
         """The hand force of this step from the force-law kernel (see :func:`_hand_force`)."""
-        _hand_force(kind, vision, target_p, target_v, target_a, aim, push, p_now, v_now, depth, self._hp, self._hs,
+        _hand_force(kind, vision, target_p, target_v, target_a, push, p_now, v_now, depth, self._hp, self._hs,
                     noise, self._force)  # fmt: skip
         return self._force
 

@@ -677,6 +677,12 @@ def oscillation_peak(
 
     With ``scaling="spectrum"`` and ``mode="magnitude"`` a sinusoid of amplitude A reads about A/2 at its bin.
 
+    What it reads besides oscillation: Contact begins at the approach speed, so the tool's stop at impact is part
+    of the segment, and 1 s windows resolve about 2 Hz (the 0.05 Hz bins come from zero padding). A velocity that
+    falls from 1.2 cm/s to rest with a 50 ms time constant, without oscillating, reads 1.73 mm/s. Only the Contact
+    samples are filtered (the padding is their odd extension): filtering the whole record and cutting Contact out
+    of it afterwards reads lower (by a quarter to a third in Experiment B), as the README's results say.
+
     Args:
         t: Sample times in [s], strictly increasing; uniform at ``fs_hz`` over Contact.
         v_axis: Velocity along one axis (e.g. the drilling direction) per sample, in [m/s].

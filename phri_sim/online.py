@@ -1,10 +1,12 @@
 """The learned models online, inside the 500 Hz loop (Experiments B and C).
 
-Every control step, the subtask detector (the LSTM trained on Experiment A) classifies the window of the last
-0.5 s; its prediction goes into a voting buffer and the most frequent prediction of the last 100 steps (0.2 s) is
-the detected subtask. While the detected subtask is Driving, the motion estimator (the CNN for trajectory progress)
-estimates the progress from the window of Driving data since the detected onset (the start of the current detected
-Driving episode: a return to Idle or Tool-Attachment ends an episode, a flicker to Contact does not). Controllers:
+Every control step, the subtask detector (the LSTM trained on Experiment A) classifies the window of the last 0.5 s;
+its prediction goes into a voting buffer and the most frequent prediction of the last 100 steps (0.2 s) is the
+detected subtask (the buffer starts empty, at Idle, and votes over what it holds until it is full; a tie keeps the
+detected subtask, or, if that is not among the tied ones, goes to the first of them in subtask order). While the
+detected subtask is Driving, the motion estimator (the CNN for trajectory progress) estimates the progress from the
+window of Driving data since the detected onset (the start of the current detected Driving episode: a return to Idle
+or Tool-Attachment ends an episode, a flicker to Contact does not). Controllers:
 
 * **C1**: fixed b = 500 Ns/m (the models still run, for the online metrics);
 * **C2**: the detector alone adapts b: b_med in Idle and Tool-Attachment, b_low in Driving, b_high in Contact;
@@ -49,7 +51,8 @@ class OnlineConfig:
     Attributes:
         adaptation_threshold: Estimated trajectory progress at which C3 moves b to b_high.
         vote_steps: Length of the voting buffer in control steps (the paper's 100, i.e. 0.2 s).
-        update_every_steps: Run the models every this many control steps (1: at 500 Hz).
+        update_every_steps: Run the models every this many control steps (1: at 500 Hz); in between, the last
+            prediction is held and voted at every step, so the voting buffer still spans ``vote_steps`` steps.
         latency_steps: The models' outputs take effect this many control steps after their input.
         fixed_damping_ns_per_m: C1's damping.
         max_steps: Initial size of the per-step buffers in control steps (they grow for a longer trial).
@@ -209,6 +212,8 @@ class OnlinePolicy(DampingPolicy):
         lag = ACCEL_LAG_STEPS
         acc = float(np.linalg.norm(v - self._vel[k - lag])) / (lag * SAMPLE_PERIOD_S) if k >= lag else 0.0
         self._est[k] = (self._det[k, 0], acc)
+        if k == lag:  # the first steps take the first difference, as offline (features.acceleration_magnitude)
+            self._est[:lag, 1] = acc
         cfg = self.config
         # The models' side: detector, voting buffer and estimator on the data up to this step.
         if k % cfg.update_every_steps == 0:

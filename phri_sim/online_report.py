@@ -273,14 +273,16 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
         md += [
             "",
             "Paired Wilcoxon signed-rank tests (pairs: same subject, corner, L_p, IoD and repetition), Bonferroni-"
-            f"corrected over the {n_pairs} controller pair{'s' if n_pairs > 1 else ''}, alpha = 0.001:",
+            f"corrected over the {n_pairs} controller pair{'s' if n_pairs > 1 else ''}, alpha = 0.001; pairs whose "
+            "values are equal are left out of the ranks (scipy's default), so n (non-zero differences) is what "
+            "the test ranks:",
             "",
-            "| metric | pair | n | p | p (Bonferroni) | significant |",
+            "| metric | pair | n (non-zero differences) | p | p (Bonferroni) | significant |",
             "|---|---|---|---|---|---|",
         ]
         for r in tests.itertuples():
             md.append(
-                f"| {r.metric} | {r.a} vs {r.b} | {r.n} | {r.p_value:.2g} | {r.p_bonferroni:.2g} | "
+                f"| {r.metric} | {r.a} vs {r.b} | {r.n} ({r.n_nonzero}) | {r.p_value:.2g} | {r.p_bonferroni:.2g} | "
                 f"{'yes' if r.significant else 'no'} |"
             )
         reductions = {}

@@ -15,10 +15,13 @@ Results go to ``--out`` (default ``runs/<experiment>``, or ``runs/<experiment>-q
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import sys
+import tempfile
 from pathlib import Path
 
-from phri_sim._cli import OneLineParser
+from phri_sim._cli import OneLineParser, names_list
 from phri_sim.errors import PhriSimError
 from phri_sim.experiments import ExperimentDef, load_experiment
 from phri_sim.parallel import BACKENDS, default_workers
@@ -30,12 +33,15 @@ __all__ = ["main"]
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog="python -m phri_sim.run_experiment", description=__doc__.splitlines()[0])
+    p = OneLineParser(
+        prog="python -m phri_sim.run_experiment",
+        description="Run an experiment of the paper (A, B, C, the quick chain, or another definition).",
+    )
     p.add_argument(
         "experiment",
         help="A, B, C, quick, another definition in experiments/ (C-spindle-go), or the path of a definition (.toml)",
     )
-    p.add_argument("--quick", action="store_true", help="a small representative subset (about a minute)")
+    p.add_argument("--quick", action="store_true", help="a small representative subset, with few epochs for A's models")
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/<experiment>[-quick])")
     p.add_argument("--seed", type=int, default=0, help="run seed (default 0)")
     p.add_argument(
@@ -47,12 +53,17 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--rerun-trials",
         type=str,
-        default="3",
-        help="trials to record: a number (the first N) or comma-separated trial ids (default 3)",
+        default=None,
+        help="with --rerun, the trials to record: a number (the first N) or comma-separated trial ids (default 3)",
     )
     p.add_argument("--backend", choices=BACKENDS, default="local", help="local process pool (default) or Ray tasks")
     p.add_argument("--address", type=str, default=None, help="Ray cluster address (with --backend ray)")
-    p.add_argument("--models", type=Path, default=None, help="trained models for B and C (default runs/A/models)")
+    p.add_argument(
+        "--models",
+        type=Path,
+        default=None,
+        help="trained models for B and C (default runs/A/models, with --quick runs/A-quick/models)",
+    )
     p.add_argument(
         "--skip-existing",
         action="store_true",
@@ -76,15 +87,20 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+_MAX_WORKERS_PER_CORE = 4
+"""The local backend's cap on ``--workers`` per core (each worker holds a simulation and, for A, a training set)."""
+
+
 def _default_out(experiment: str, quick: bool) -> Path:
     return Path("runs") / (f"{experiment}-quick" if quick else experiment)
 
 
 def _explicit_rerun_ids(args) -> list[str] | None:
-    """The trial ids of ``--rerun-trials``, or None when it gives a number of trials."""
-    if args.rerun_trials.strip().isdigit():
+    """The trial ids of ``--rerun-trials``, or None when it gives a number of trials (a usage error for a list
+    that names nothing, holds an empty id or names one twice)."""
+    if re.fullmatch(r"\s*[0-9]+\s*", args.rerun_trials):  # str.isdigit() takes "²", which int() refuses
         return None
-    return [s.strip() for s in args.rerun_trials.split(",") if s.strip()]
+    return names_list(_parser(), "--rerun-trials", args.rerun_trials, "A-S1-L12-TL-I3-rule-r1,A-S2-L12-TL-I3-rule-r1")
 
 
 def _check_rerun_trials(args, experiments) -> None:
@@ -99,12 +115,20 @@ def _check_rerun_trials(args, experiments) -> None:
 
 
 def _check_rerun_path(path: Path) -> None:
-    """Refuse a recording path that cannot be written, before the collection (not after it)."""
+    """Refuse a recording path that cannot be written, before the collection (not after it): its folder is created
+    and a scratch file written and removed there."""
     if path.is_dir():
         raise PhriSimError(f"--rerun {path}: is a folder; give a file name such as trials.rrd")
     blocking = file_in_the_way(path.parent)
     if blocking is not None:
         raise PhriSimError(f"--rerun {path}: {blocking} is a file, not a folder")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path.parent, prefix=".rerun-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise PhriSimError(f"--rerun {path}: cannot write there ({exc.strerror or exc})") from None
 
 
 def _rerun_path(args, folder: str, quick: bool) -> Path:
@@ -134,17 +158,25 @@ def _write_rerun(args, out: Path, experiment, folder: str, quick: bool) -> None:
     if not ids:
         return
     specs = {s.trial_id: s for s in experiment.trials(args.seed)}
-    path = write_recording(_rerun_path(args, folder, quick), ((i, specs[i].scene(), run.signals(i)) for i in ids))
+    try:
+        path = write_recording(_rerun_path(args, folder, quick), ((i, specs[i].scene(), run.signals(i)) for i in ids))
+    except (OSError, RuntimeError) as exc:  # e.g. a full disk, or Rerun's logging disabled (RERUN=off)
+        raise PhriSimError(f"the Rerun recording was not written ({exc}); the run's data are kept") from None
     print(f"Rerun recording of {len(ids)} trials: {path} (open it with: rerun {path})")
 
 
 def _folder(name: str) -> str:
-    """The run folder's name: the definition's file name (a variant of C named "C" must not land in runs/C)."""
-    return Path(str(name)).stem
+    """The run folder's name: a definition's name (``T.v2`` -> runs/T.v2), or a ``.toml`` file's name without the
+    suffix (a variant of C named "C" in its file must not land in runs/C)."""
+    path = Path(str(name))
+    return path.stem if path.suffix == ".toml" else path.name
 
 
-def run_collection(args, experiment: ExperimentDef, folder: str, quick: bool, policy_factory=None) -> Path:
-    """Collect ``experiment`` (already reduced to its quick subset when ``quick``) into its run folder."""
+def run_collection(
+    args, experiment: ExperimentDef, folder: str, quick: bool, policy_factory=None, online: dict | None = None
+) -> Path:
+    """Collect ``experiment`` (already reduced to its quick subset when ``quick``) into its run folder; ``online``:
+    the learned controllers' settings, recorded in ``run.json``."""
     name = experiment.name
     out = args.out if args.out is not None else _default_out(folder, quick)
     options = CollectionOptions(
@@ -156,6 +188,7 @@ def run_collection(args, experiment: ExperimentDef, folder: str, quick: bool, po
         overwrite=args.overwrite,
         progress=not args.no_progress,
         policy_factory=policy_factory,
+        online=online,
     )
     if args.skip_existing and (out / "trials.parquet").is_file():
         check_same_run(out, experiment, options, quick)  # skipping must not pass another run off as this one
@@ -233,16 +266,27 @@ _MODEL_NAMES = ("detector", "estimator")
 """The two files of a models folder that B and C deploy."""
 
 
+def _online_settings(args, models: Path) -> dict:
+    """What ``run.json`` records of the learned controllers: the models' weights' checksums (None if they cannot be
+    read: loading them then fails), the update rate and the latency."""
+    return {
+        "models_sha256": _weights_checksums(models),
+        "update_every_steps": args.update_every,
+        "latency_steps": args.latency_steps,
+    }
+
+
 def _check_online_settings(args, out: Path, experiment: ExperimentDef, quick: bool, models: Path) -> None:
     """With ``--skip-existing``, refuse a run in ``out`` that is another run, or whose models were others or ran at
-    another update rate or latency than asked (checked before the models are loaded)."""
+    another update rate or latency than asked (checked before the models are loaded). A run of an older version,
+    whose ``run.json`` lacks the online settings, is checked against its summary's copy of them."""
     from phri_sim.data import read_json
 
     if not (args.skip_existing and (out / "trials.parquet").is_file()):
         return
-    check_same_run(out, experiment, CollectionOptions(seed=args.seed), quick)
+    check_same_run(out, experiment, CollectionOptions(seed=args.seed, online=_online_settings(args, models)), quick)
     summary = read_json(out / "summary.json")
-    online = summary.get("online", {}) if isinstance(summary, dict) else {}
+    online = summary.get("online", {})
     stored = online.get("online_config", {}) if isinstance(online, dict) else {}
     for key, asked in (("update_every_steps", args.update_every), ("latency_steps", args.latency_steps)):
         if key in stored and stored[key] != asked:
@@ -280,7 +324,8 @@ def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Pat
     )
     loaded = OnlineModels.load(models)  # fail early, with the reason and the command that makes them
     config = OnlineConfig(update_every_steps=args.update_every, latency_steps=args.latency_steps)
-    out = run_collection(args, experiment, folder, quick, policy_factory=OnlinePolicyFactory(str(models), config))
+    factory = OnlinePolicyFactory(str(models), config)
+    out = run_collection(args, experiment, folder, quick, policy_factory=factory, online=_online_settings(args, models))
     title = experiment.name
     section = online_section(load_run(out), title, args.update_every, args.latency_steps)
     section["models"] = str(models)
@@ -305,6 +350,12 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.workers is not None and args.workers < 1:
         _parser().error("--workers must be at least 1")
+    cap = _MAX_WORKERS_PER_CORE * default_workers()
+    if args.backend == "local" and args.workers is not None and args.workers > cap:
+        _parser().error(f"--workers {args.workers}: at most {cap} on this machine ({default_workers()} cores)")
+    if args.rerun_trials is not None and args.rerun is None:
+        _parser().error("--rerun-trials needs --rerun FILE.rrd")
+    args.rerun_trials = args.rerun_trials if args.rerun_trials is not None else "3"
     if args.resume and args.overwrite:
         _parser().error("--resume and --overwrite exclude each other")
     if args.address and args.backend != "ray":
@@ -316,8 +367,7 @@ def main(argv: list[str] | None = None) -> int:
         _parser().error(
             f"unknown experiment {args.experiment!r}: expected {', '.join(known)}, quick or a .toml definition"
         )
-    rerun_ids = _explicit_rerun_ids(args)
-    if rerun_ids == [] or (rerun_ids is None and int(args.rerun_trials) < 1):
+    if _explicit_rerun_ids(args) is None and int(args.rerun_trials) < 1:
         _parser().error("--rerun-trials names no trial: give a number of trials (at least 1) or trial ids")
     if args.experiment == "quick" and args.out is not None:
         _parser().error("--out does not apply to quick: it writes runs/A-quick, runs/B-quick and runs/C-quick")

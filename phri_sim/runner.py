@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from phri_sim._version import __version__
-from phri_sim.data import atomic_write_json, atomic_write_parquet, read_trial_summary
+from phri_sim.data import atomic_write_json, atomic_write_parquet, read_json, read_trial_summary
 from phri_sim.driving_stats import driving_trial_stats
 from phri_sim.errors import DatasetError, PhriSimError
 from phri_sim.experiments import ExperimentDef, TrialSpec
@@ -59,6 +59,9 @@ class CollectionOptions:
         safety: Override the protective-stop thresholds (None: the defaults).
         policy_factory: Builds each trial's damping policy from its controller name (None: rule/C1 only). Must be
             picklable; used by Experiments B and C for the learned controllers.
+        online: The learned controllers' settings (the models' checksums, the update rate and latency), recorded in
+            ``run.json`` so that ``--resume`` and ``--skip-existing`` refuse a run made with others (None: no
+            learned controller).
     """
 
     seed: int = 0
@@ -70,6 +73,7 @@ class CollectionOptions:
     progress: bool = True
     safety: SafetyLimits | None = None
     policy_factory: object | None = None
+    online: dict | None = None
 
 
 @dataclass
@@ -160,38 +164,59 @@ def _run_info(experiment: ExperimentDef, specs: list[TrialSpec], options: Collec
         "trials": len(specs),
         "trial_ids": [s.trial_id for s in specs],
         "spindle": asdict(experiment.spindle) if experiment.workpiece == "drill" else None,
+        "online": options.online,
         "phri_sim_version": __version__,
     }
 
 
-_SAME_RUN_KEYS = ("experiment", "quick", "seed", "trial_ids", "spindle")
+_SAME_RUN_KEYS = ("experiment", "quick", "seed", "trial_ids", "spindle", "online")
 """What must agree between a run in a folder and the one asked for, to resume or skip it."""
+
+_LATER_KEYS = ("online",)
+"""Keys that runs of older versions of phri_sim lack in ``run.json`` (not compared there; the summary's copy of the
+online settings is, by ``run_experiment``)."""
 
 
 def _check_folder(out: Path) -> None:
     """Refuse an output path that is, or lies under, a file (before anything is deleted or written)."""
     blocking = file_in_the_way(out)
     if blocking is not None:
-        raise DatasetError(f"{out}: {blocking} is a file, not a folder; choose another --out")
+        where = f"{out} is a file" if blocking == out else f"{out}: {blocking} is a file"
+        raise DatasetError(f"{where}, not a folder; choose another --out")
 
 
 def _previous_run(run_json: Path) -> dict:
     """The ``run.json`` of the run already in a folder."""
+    if not run_json.is_file():
+        raise DatasetError(f"{run_json} is missing; --overwrite starts the run over")
     try:
-        previous = json.loads(run_json.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DatasetError(f"{run_json} is not readable ({exc}); --overwrite starts the run over") from None
-    if not isinstance(previous, dict):
-        raise DatasetError(f"{run_json} is not a run description; --overwrite starts the run over")
-    return previous
+        return read_json(run_json)
+    except DatasetError as exc:
+        raise DatasetError(f"{exc}; --overwrite starts the run over") from None
 
 
 def _refuse_another_run(out: Path, info: dict, advice: str) -> None:
     """Refuse when the run described by ``out/run.json`` is not the one described by ``info``."""
     previous = _previous_run(out / "run.json")
     for key in _SAME_RUN_KEYS:
+        if key in _LATER_KEYS and key not in previous:
+            continue
         if previous.get(key) != info[key]:
-            raise DatasetError(f"{out} holds a different run ({key} differs); {advice}, or choose another --out")
+            raise DatasetError(
+                f"{out} holds a different run ({_difference(key, previous.get(key), info[key])}); {advice}, or "
+                "choose another --out"
+            )
+
+
+def _difference(key: str, previous, asked) -> str:
+    """What differs between a run's ``run.json`` value of ``key`` and the one asked for, for a message."""
+    if key == "online" and isinstance(previous, dict) and isinstance(asked, dict):
+        if previous.get("models_sha256") != asked.get("models_sha256"):
+            return "it was run with other models: their weights' checksums differ"
+        for name, value in asked.items():
+            if previous.get(name) != value:
+                return f"it was run with {name} = {previous.get(name)}, not {value}"
+    return f"{key} differs"
 
 
 def check_same_run(out: Path, experiment: ExperimentDef, options: CollectionOptions, quick: bool) -> None:
@@ -222,7 +247,11 @@ def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
             _refuse_another_run(out, info, "resume it with the same options")
         else:
             raise DatasetError(f"{out} already holds a run: pass --resume to finish it, or --overwrite to start over")
-    (out / "signals").mkdir(parents=True, exist_ok=True)
+    try:
+        (out / "signals").mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        reason = exc.strerror or exc
+        raise DatasetError(f"{out}: cannot create the run folder ({reason}); choose another --out") from None
     for stale in (out / "signals").glob(".*.tmp"):  # left by a killed writer
         stale.unlink()
     atomic_write_json(run_json, info)

@@ -32,6 +32,7 @@ PAIRWISE_COLUMNS: tuple[str, ...] = (
     "a",
     "b",
     "n",
+    "n_nonzero",
     "median_a",
     "median_b",
     "statistic",
@@ -51,7 +52,8 @@ def pairwise_wilcoxon(values: pd.DataFrame, alpha: float = 0.001) -> pd.DataFram
 
     Returns:
         One row per unordered pair ``(a, b)`` of columns, in column order ((A, B), (A, C), (B, C), ...), with columns
-        ``a``, ``b`` (the column labels), ``n`` (units with both values finite), ``median_a``, ``median_b`` (medians
+        ``a``, ``b`` (the column labels), ``n`` (units with both values finite), ``n_nonzero`` (those of them whose
+        values differ: the units the test ranks, as scipy drops zero differences), ``median_a``, ``median_b`` (medians
         over those n units; NaN when n = 0), ``statistic`` (scipy's Wilcoxon statistic), ``p_value`` (two-sided),
         ``p_bonferroni = min(1, p_value · m)`` with m the number of pairs, and ``significant``
         (``p_bonferroni < alpha``). When n < 2 or every paired difference is zero, ``p_value`` is 1.0 and
@@ -89,6 +91,7 @@ def pairwise_wilcoxon(values: pd.DataFrame, alpha: float = 0.001) -> pd.DataFram
                 "a": values.columns[i],
                 "b": values.columns[j],
                 "n": int(xa.size),
+                "n_nonzero": int(np.count_nonzero(diff)),
                 "median_a": float(np.median(xa)) if xa.size else math.nan,
                 "median_b": float(np.median(xb)) if xb.size else math.nan,
                 "statistic": statistic,

@@ -204,7 +204,8 @@ def _summary(spec, status, error, trial, human, testbed, signals) -> dict:
         t = signals["t"].to_numpy()
         fh = signals[["fh_x", "fh_y", "fh_z"]].to_numpy(dtype=float)
         v = signals[["vx", "vy", "vz"]].to_numpy(dtype=float)
-        metrics = task_metrics(t, fh, v, trial.t_d, trial.t_c, trial.t_f).as_dict()
+        # The oscillation is the velocity along the drilling direction, the subject's task normal.
+        metrics = task_metrics(t, fh, v, trial.t_d, trial.t_c, trial.t_f, axis=human.task.normal).as_dict()
     summary.update(metrics)
     summary["driving_s"] = summary["t_c"] - summary["t_d"]
     summary["contact_s"] = summary["t_f"] - summary["t_c"]

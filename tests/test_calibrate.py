@@ -23,7 +23,7 @@ def test_unknown_subject_is_one_clear_error(capsys):
     assert err == ["error: unknown subjects: NOBODY"]
 
 
-@pytest.mark.parametrize("argv", [["--reps", "0"], ["--workers", "0"], ["--reps", "two"]])
+@pytest.mark.parametrize("argv", [["--reps", "0"], ["--reps", "101"], ["--workers", "0"], ["--reps", "two"]])
 def test_out_of_range_arguments_exit_non_zero(argv, capsys):
     with pytest.raises(SystemExit) as exc:
         main(argv)

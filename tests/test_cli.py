@@ -210,24 +210,27 @@ def test_figures_refuses_an_out_that_is_a_file(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         figures.main(["--c", str(tmp_path / "nothing"), "--out", str(existing / "sub")])
     assert exc.value.code == 2
-    assert "cannot create" in _error_line(capsys)
+    assert f"{existing} is a file, not a folder" in _error_line(capsys)
 
 
 def test_figures_skips_a_c_variant_that_is_not_an_online_run(tmp_path, capsys):
     c = _run(tmp_path / "C")
     a = _run(tmp_path / "A", online=False)
-    assert _figures(tmp_path, "--c", str(c), "--c-variant", str(a), "--dpi", "30") == 0  # C's own figure is written
+    # C's own figure is written; the variant's, asked for, is not: exit 1
+    assert _figures(tmp_path, "--c", str(c), "--c-variant", str(a), "--dpi", "30") == 1
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert f"skipping C_spindle_variants: {a} has no online detections" in err
+    assert err.strip().splitlines()[-1].startswith("not written, though asked for: C_spindle_variants")
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["C_vs_B_cm_regression.png"]
 
 
 def test_figures_draws_no_b_figure_from_a_run_of_another_experiment(tmp_path, capsys):
     a = _run(tmp_path / "A", online=False, experiment="A")
     c = _run(tmp_path / "C")
-    assert _figures(tmp_path, "--b", str(a), "--c", str(c), "--b-latencies", str(c), "--dpi", "30") == 0
+    assert _figures(tmp_path, "--b", str(a), "--c", str(c), "--b-latencies", str(c), "--dpi", "30") == 1
     err = capsys.readouterr().err
+    assert "not written, though asked for: B_latencies" in err
     assert f"skipping Experiment B: {a} holds a run of Experiment A, not B" in err
     assert f"skipping Experiment B (latency study): {c} holds a run of Experiment C, not B" in err
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["C_vs_B_cm_regression.png"]

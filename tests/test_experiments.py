@@ -80,9 +80,14 @@ def test_malformed_definitions(tmp_path, text, match):
         load_experiment(path)
 
 
-def test_unknown_experiment():
+def test_unknown_experiment(tmp_path):
     with pytest.raises(ConfigError, match="unknown experiment"):
         load_experiment("Z")
+    with pytest.raises(ConfigError, match=r"nothing\.toml does not exist"):
+        load_experiment(tmp_path / "nothing.toml")
+    (tmp_path / "folder.toml").mkdir()
+    with pytest.raises(ConfigError, match=r"folder\.toml is a folder"):
+        load_experiment(tmp_path / "folder.toml")
 
 
 def test_subject_files_load_and_population_samples(rng):

@@ -329,6 +329,15 @@ def test_slow_drift_is_removed():
     assert oscillation_peak(t, np.full_like(t, 0.02), 0.0, t[-1]) == pytest.approx(0.0, abs=1e-12)
 
 
+def test_a_stop_at_impact_reads_as_oscillation_too():
+    # The metric reads the tool's stop at the start of Contact, not only an oscillation (as its docstring says): a
+    # decay from 1.2 cm/s to rest (time constant 50 ms) reads about 1.7 mm/s, a third of a 1 cm/s sine's 5 mm/s.
+    t = np.arange(1501) / FS
+    decay = oscillation_peak(t, 0.012 * np.exp(-t / 0.05), 0.0, t[-1])
+    assert 1.5e-3 < decay < 2.0e-3
+    assert oscillation_peak(t, 0.012 * np.exp(-t / 0.5), 0.0, t[-1]) < decay  # a slower stop reads less
+
+
 def test_oscillation_short_segments():
     t, v = _sine(0.01)
     assert math.isnan(oscillation_peak(t[:15], v[:15], 0.0, t[14]))  # 15 < 16 samples

@@ -252,7 +252,7 @@ def test_missing_corrupt_and_mismatched_models(models_dir, tmp_path):
 def test_online_windows_match_the_training_windows(models_dir, latency_steps):
     """The policy's estimator window at a step equals features.windows on the same (normalized) data, from the
     detected onset (step 550, whatever the latency of the outputs)."""
-    from phri_sim.learning.features import estimator_features, windows
+    from phri_sim.learning.features import detector_features, estimator_features, windows
 
     models = OnlineModels.load(models_dir)
     policy = OnlinePolicy("C2", models, OnlineConfig(latency_steps=latency_steps))
@@ -267,7 +267,11 @@ def test_online_windows_match_the_training_windows(models_dir, latency_steps):
         policy.update(k * 0.002, row, Cues())
     import pandas as pd
 
-    feats = estimator_features(pd.DataFrame(rows, columns=list(SIGNAL_COLUMNS)))
+    signals = pd.DataFrame(rows, columns=list(SIGNAL_COLUMNS))
+    feats = estimator_features(signals)
+    # The per-step features, the first steps' acceleration included (the first difference, as offline).
+    np.testing.assert_allclose(policy._est[: len(rows)], feats, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(policy._det[: len(rows)], detector_features(signals), rtol=1e-5, atol=1e-6)
     norm = models.estimator.normalizer
     onset = 550
     for k in (onset + 5, onset + 300, 1100):

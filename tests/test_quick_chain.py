@@ -93,3 +93,34 @@ def test_skip_existing_refuses_another_model_setting(quick_runs, capsys, tmp_pat
     again = json.loads((quick_runs["B"] / "summary.json").read_text())["online"]
     first = json.loads(before)["online"]
     assert again["accuracy"] == first["accuracy"] and again["models_sha256"] == first["models_sha256"]
+
+
+def test_resume_refuses_another_model_setting(quick_runs, capsys, tmp_path):
+    """``run.json`` records the learned controllers' settings: a resumed run cannot mix trials run with others."""
+    import json
+    import shutil
+
+    from phri_sim.run_experiment import main
+
+    copy = tmp_path / "B"
+    shutil.copytree(quick_runs["B"], copy)
+    for name in ("trials.parquet", "summary.json", "report.md"):  # as if interrupted: run.json and signals stay
+        (copy / name).unlink()
+    before = sorted(p.name for p in (copy / "signals").iterdir())
+    models = ["--models", str(quick_runs["A"] / "models")]
+    args = ["B", "--quick", "--out", str(copy), "--resume", "--no-progress", *models]
+    assert main([*args, "--update-every", "250"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "it was run with update_every_steps = 1, not 250" in err[0], err
+    assert main([*args, "--latency-steps", "5"]) == 2
+    assert "it was run with latency_steps = 0, not 5" in capsys.readouterr().err
+    assert sorted(p.name for p in (copy / "signals").iterdir()) == before
+    # A run of an older version has no online settings in run.json: --skip-existing checks its summary's copy.
+    old = tmp_path / "B-old"
+    shutil.copytree(quick_runs["B"], old)
+    info = json.loads((old / "run.json").read_text())
+    del info["online"]
+    (old / "run.json").write_text(json.dumps(info))
+    skip = ["B", "--quick", "--out", str(old), "--skip-existing", "--no-progress"]
+    assert main([*skip, *models, "--update-every", "50"]) == 2
+    assert "was run with update_every_steps = 1, not 50" in capsys.readouterr().err

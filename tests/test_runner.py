@@ -139,6 +139,9 @@ def test_forced_failure_is_recorded_and_the_run_completes(definition, tmp_path):
         ["A", "--seed", "x"],
         ["A", "--address", "1.2.3.4:6379"],
         ["quick", "--out", "somewhere"],
+        ["A", "--workers", "100000"],
+        ["A", "--rerun-trials", "2"],
+        ["A", "--rerun", "x.rrd", "--rerun-trials", "\u00b2"],
     ],
 )
 def test_usage_errors_one_line_exit_2(args):
@@ -269,10 +272,12 @@ def test_out_that_is_a_file_and_unreadable_run_json_are_one_line_errors(definiti
     assert a_file.read_text() == "keep me"
     broken = tmp_path / "broken"
     broken.mkdir()
-    (broken / "run.json").write_text("{not json")
-    assert main([str(definition), "--out", str(broken), "--resume", "--no-progress"]) == 2
-    assert "is not readable" in capsys.readouterr().err
-    assert (broken / "run.json").read_text() == "{not json"
+    for text, message in (("{not json", "not readable as JSON"), ("[1, 2]", "not a run's JSON file")):
+        (broken / "run.json").write_text(text)
+        assert main([str(definition), "--out", str(broken), "--resume", "--no-progress"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0] and "--overwrite starts the run over" in err[0], err
+        assert (broken / "run.json").read_text() == text
 
 
 def test_an_unreachable_ray_cluster_costs_nothing(definition, reference, tmp_path, capsys):
@@ -295,6 +300,26 @@ def test_a_rerun_path_that_cannot_be_written_is_refused_first(definition, tmp_pa
     assert code == 2
     assert "is a file, not a folder" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+    # A folder that cannot be created (/proc refuses even root): refused before the collection, not after it.
+    code = main([str(definition), "--out", str(tmp_path / "r"), "--rerun", "/proc/phri-sim/x.rrd", "--no-progress"])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--rerun /proc/phri-sim/x.rrd: cannot write there" in err[0], err
+    assert not (tmp_path / "r").exists()
+
+
+def test_an_out_folder_that_cannot_be_created_is_one_line(definition, capsys):
+    assert main([str(definition), "--out", "/proc/phri-sim-run", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "/proc/phri-sim-run: cannot create the run folder" in err[0], err
+
+
+def test_a_definition_name_with_a_dot_names_its_own_folder():
+    from phri_sim.run_experiment import _folder
+
+    assert _folder("T.v2") == "T.v2"  # not runs/T (a "C.v2" must not write into runs/C)
+    assert _folder("experiments/studies/C-on-spring.toml") == "C-on-spring"
+    assert _folder("C-spindle-go") == "C-spindle-go"
 
 
 @pytest.mark.parametrize(
@@ -306,6 +331,9 @@ def test_a_rerun_path_that_cannot_be_written_is_refused_first(definition, tmp_pa
         (("repetitions = 1", "repetitions = true"), "repetitions must be an integer"),
         (('subjects = ["S1"]', 'subjects = ["S1", "S1"]'), "subjects lists a value twice"),
         (("lp_cm = [12, 20]", "lp_cm = [12, 12.0]"), "lp_cm lists a value twice"),
+        (("lp_cm = [12, 20]", 'lp_cm = ["12"]'), "lp_cm must hold numbers, not '12'"),
+        (("square_cm = 15", 'square_cm = "15"'), "square_cm must hold numbers, not '15'"),
+        (("square_cm = 15", "square_cm = true"), "square_cm must hold numbers, not True"),
     ],
 )
 def test_bad_definitions_are_one_line_errors(edit, message, tmp_path, capsys):
@@ -328,7 +356,10 @@ def test_a_definition_that_is_not_text_is_a_one_line_error(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--rerun", "x.rrd", "--rerun-trials", " , "], "--rerun-trials names no trial"),
+        (["--rerun", "x.rrd", "--rerun-trials", "0"], "--rerun-trials names no trial"),
+        (["--rerun", "x.rrd", "--rerun-trials", " , "], "--rerun-trials ' , ' names nothing"),
+        (["--rerun", "x.rrd", "--rerun-trials", "T-1,,T-2"], "has an empty name"),
+        (["--rerun", "x.rrd", "--rerun-trials", "T-1,T-1"], "names one twice"),
         (["--update-every", "50"], "which T does not run"),
         (["--latency-steps", "5"], "which T does not run"),
         (["--models", "somewhere"], "which T does not run"),

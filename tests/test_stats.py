@@ -72,10 +72,25 @@ def test_missing_values_drop_the_unit(rng):
     assert row["median_a"] == pytest.approx(np.median(a[keep]))
 
 
+def test_zero_differences_are_counted_apart_and_dropped_from_the_test():
+    # 27 pairs, 12 of them equal (a fluctuation of 0 Hz under both models, a threshold capped at 1 under both): the
+    # test ranks the 15 others (scipy's default, zero_method="wilcox"; with zeros present it takes the normal
+    # approximation, not the exact distribution of 15 ranks).
+    diff = np.r_[np.zeros(12), np.arange(1.0, 16.0) * np.where(np.arange(15) % 4 == 0, -1.0, 1.0)]
+    a = np.linspace(1.0, 3.0, 27)
+    row = pairwise_wilcoxon(pd.DataFrame({"A": a + diff, "B": a})).iloc[0]
+    assert (row["n"], row["n_nonzero"]) == (27, 15)
+    negative_ranks = 1 + 5 + 9 + 13  # the differences -1, -5, -9, -13 rank 1, 5, 9, 13 among the 15 non-zero ones
+    assert row["statistic"] == negative_ranks
+    assert row["p_value"] == pytest.approx(stats.wilcoxon(diff, method="approx").pvalue, rel=1e-12)
+    assert row["p_value"] != pytest.approx(stats.wilcoxon(diff, zero_method="pratt").pvalue, rel=1e-3)
+
+
 def test_too_few_pairs_give_p_one():
     values = pd.DataFrame({"A": [1.0, np.nan, 3.0], "B": [2.0, 5.0, np.nan], "C": [np.nan] * 3})
     result = pairwise_wilcoxon(values)
     assert result["n"].tolist() == [1, 0, 0]
+    assert result["n_nonzero"].tolist() == [1, 0, 0]
     assert (result["p_value"] == 1.0).all()
     assert result["statistic"].isna().all()
     assert not result["significant"].any()

@@ -110,3 +110,22 @@ def test_every_reaim_backs_off_the_surface_before_touching_again():
     lift_offs = sum(1 for i, run in enumerate(runs[1:-1], 1) if not run[0] and len(run) >= perceived)
     assert r.summary["n_reaims"] >= 1
     assert lift_offs >= r.summary["n_reaims"], (lift_offs, r.summary["n_reaims"])
+
+
+def test_after_the_retract_cue_the_subject_pulls_the_tool_back():
+    # The testbed's protocol ends a trial at the RETRACT cue; another protocol may go on, and the subject then pulls
+    # the tool back along the drilling direction. Held in place here (no robot), the pull grows with the retreat.
+    from phri_sim.human import Cues, Mode, TaskGeometry, TrialContext, VirtualSubject
+    from phri_sim.testbed import SIGNAL_COLUMNS
+
+    home = (0.5, 0.0, 0.4)
+    task = TaskGeometry(home_m=home, target_center_m=(0.68, 0.0, 0.4), target_diameter_m=0.02, iod=4.0)
+    human = VirtualSubject(SUBJECTS["S1"], task, TrialContext(), np.random.default_rng(0))
+    row = np.zeros(len(SIGNAL_COLUMNS))
+    row[[SIGNAL_COLUMNS.index(c) for c in ("x", "y", "z")]] = home
+    cues = Cues(grab_s=0.0, retract_s=2.0)
+    forces = np.array([human.act(0.002 * k, row, cues).copy() for k in range(2000)])  # 4 s
+    assert human.mode == Mode.RETRACTING
+    along = forces @ np.array(task.normal)
+    assert abs(np.median(along[500:900])) < 2.0  # holding, before the cue [N]
+    assert np.median(along[-250:]) < -10.0  # pulling back, against the drilling direction [N]

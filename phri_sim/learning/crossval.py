@@ -5,10 +5,11 @@ Four categories; each fold holds out all trials of one subject, one L_p, one cor
 on the rest (normalization included) and evaluates it on every held-out trial:
 
 * detectors LSTM, CNN and MLP on windows ending every ``detector_eval_every`` steps of the whole trial, with the
-  metrics accuracy, weighted F1, concurrency and fluctuation;
+  metrics accuracy, weighted F1, concurrency and fluctuation (changes between windows 20 ms apart: a flicker
+  shorter than that is not counted, so the fluctuation is a lower bound of the one at every step);
 * estimators, for tau and lambda: LSTM, CNN and GPR (trained), DTW (tau only; a template of the training trials) and
   minimum jerk (no training, so it is computed once per trial and reported in every category), on windows ending
-  every ``estimator_eval_every`` steps of Driving, with RMSE, R^2, maximum threshold and mistiming.
+  every ``estimator_eval_every`` steps of Driving and at its last step, with RMSE, R^2, maximum threshold and mistiming.
 
 Training windows are drawn at random steps of the training trials (``detector_windows`` and ``estimator_windows``
 per fold, seeded): windows one step apart overlap by 98-99 %, so all of them would add computing time, not
@@ -198,7 +199,7 @@ def _fold_job(job: tuple) -> tuple[list[dict], dict]:
             infer.setdefault(f"{name} subtask", []).append(secs / len(xd))
             m = subtask_metrics(t.t[ends], t.phase[ends], probs.argmax(axis=1)).as_dict()
             rows += [_row(t, category, value, "subtask", name, k, v) for k, v in m.items()]
-        ends = np.arange(t.start, t.stop, cfg.estimator_eval_every)
+        ends = _driving_ends(t, cfg.estimator_eval_every)
         norm_est = data["est_norm"](t.estimator)
         xe = windows(norm_est, ends, ESTIMATOR_WINDOW, t.start)
         truth = {"tau": t.tau[ends], "lambda": t.lam[ends]}
@@ -228,7 +229,7 @@ def _mj_job(job: tuple) -> tuple[list[dict], dict]:
     count = 0
     for i in indices:
         t = _TRIALS[i]
-        ends = np.arange(t.start, t.stop, cfg.estimator_eval_every)
+        ends = _driving_ends(t, cfg.estimator_eval_every)
         tau, lam = estimator.estimate_trial(t.xyz, t.start, ends)
         count += len(ends)
         for category in cfg.categories:
@@ -240,6 +241,16 @@ def _mj_job(job: tuple) -> tuple[list[dict], dict]:
         "fold": "MJ",
         "models": {"MJ": {"inference_us_per_window": 1e6 * (time.perf_counter() - start) / max(count, 1)}},
     }
+
+
+def _driving_ends(t: TrialArrays, every: int) -> np.ndarray:
+    """The steps at which the estimators are scored: every ``every``-th step of Driving from its onset, and its
+    last step (without it a perfect estimate would peak up to ``every`` steps before Contact, a floor under the
+    mistiming and a ceiling on the maximum threshold)."""
+    ends = np.arange(t.start, t.stop, every)
+    if ends.size and ends[-1] != t.stop - 1:
+        ends = np.append(ends, t.stop - 1)
+    return ends
 
 
 def _row(t: TrialArrays, category: str, value, task: str, model: str, metric: str, v: float) -> dict:

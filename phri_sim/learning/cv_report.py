@@ -227,8 +227,10 @@ def cv_section(results: pd.DataFrame, timings: list[dict], final: dict, seconds:
         md += ["### Significant differences (Wilcoxon signed-rank, Bonferroni, alpha = 0.001)", ""]
         s = sig[sig.significant]
         md.append(
-            f"{len(s)} of {len(sig)} pairwise comparisons are significant. By task and metric (pairs that "
-            "differ, the better model first):"
+            f"{len(s)} of {len(sig)} pairwise comparisons are significant (trials on which two models score the "
+            "same, as a fluctuation of 0 Hz or a threshold capped at 1, are left out of the ranks, scipy's default; "
+            "summary.json gives n and n_nonzero per test). By task and metric (pairs that differ, the better model "
+            "first):"
         )
         md.append("")
         for (task, metric), g in s.groupby(["task", "metric"]):
