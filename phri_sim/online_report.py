@@ -274,10 +274,10 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
             "",
             "Paired Wilcoxon signed-rank tests (pairs: same subject, corner, L_p, IoD and repetition), Bonferroni-"
             f"corrected over the {n_pairs} controller pair{'s' if n_pairs > 1 else ''}, alpha = 0.001; pairs whose "
-            "values are equal are left out of the ranks (scipy's default), so n (non-zero differences) is what "
+            "values are equal are left out of the ranks (scipy's default): n counts the pairs, in brackets those "
             "the test ranks:",
             "",
-            "| metric | pair | n (non-zero differences) | p | p (Bonferroni) | significant |",
+            "| metric | pair | n (ranked) | p | p (Bonferroni) | significant |",
             "|---|---|---|---|---|---|",
         ]
         for r in tests.itertuples():
