@@ -233,13 +233,17 @@ def run_learning(args, out: Path, quick: bool) -> None:
         return
     run = load_run(out)
     trials = load_trial_arrays(run)
-    start = time.perf_counter()
     if args.skip_existing and have_cv:
-        results, timings = run.cv_results, run.summary.get("cross_validation", {}).get("raw_timings", [])
+        # Reused: its timings, wall time included, are those of the run that computed it, not of this load.
+        previous = run.summary.get("cross_validation", {})
+        results, timings = run.cv_results, previous.get("raw_timings", [])
+        cv_s = previous.get("seconds", {}).get("cv_s", float("nan"))
+        print(f"Experiment A: cross-validation exists in {out}, reused (--skip-existing)")
     else:
+        start = time.perf_counter()
         results, timings = cross_validate(trials, cfg, workers=args.workers, progress=not args.no_progress)
         atomic_write_parquet(results, cv_path)
-    cv_s = time.perf_counter() - start
+        cv_s = time.perf_counter() - start
     start = time.perf_counter()
     final = fit_final_models(
         trials, cfg, models, workers=args.workers, run_info={"run": str(out), "seed": args.seed, "quick": quick}

@@ -124,3 +124,22 @@ def test_resume_refuses_another_model_setting(quick_runs, capsys, tmp_path):
     skip = ["B", "--quick", "--out", str(old), "--skip-existing", "--no-progress"]
     assert main([*skip, *models, "--update-every", "50"]) == 2
     assert "was run with update_every_steps = 1, not 50" in capsys.readouterr().err
+
+
+def test_reused_cross_validation_keeps_its_wall_time(quick_runs, tmp_path):
+    """--skip-existing with the cross-validation done and the models missing retrains the models only; the report
+    keeps the wall time of the run that cross-validated (it read 0 s, the time to load the results)."""
+    import shutil
+
+    from phri_sim.run_experiment import main
+
+    copy = tmp_path / "A"
+    shutil.copytree(quick_runs["A"], copy)
+    shutil.rmtree(copy / "models")
+    cv_s = load_run(copy).summary["cross_validation"]["seconds"]["cv_s"]
+    assert cv_s > 1.0
+    assert main(["A", "--quick", "--out", str(copy), "--skip-existing", "--no-progress"]) == 0
+    again = load_run(copy)
+    assert again.summary["cross_validation"]["seconds"]["cv_s"] == cv_s
+    assert f"Cross-validation wall time {cv_s:.0f} s" in (copy / "report.md").read_text()
+    assert (copy / "models" / "detector.pt").read_bytes() == (quick_runs["A"] / "models" / "detector.pt").read_bytes()
