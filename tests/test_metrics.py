@@ -191,6 +191,23 @@ def test_threshold_and_mistiming_perfect_estimate():
     assert mistiming(true, true) == 0.0
 
 
+def test_estimators_are_scored_at_the_last_step_of_driving():
+    # The cross-validation's grid: every 25th step of Driving and its last one. Without the last, a perfect estimate
+    # of tau on a 900-step Driving (last grid step 875 steps in) read a mistiming of 24/900 = 2.7 %.
+    from types import SimpleNamespace
+
+    from phri_sim.learning.crossval import _driving_ends
+
+    driving = SimpleNamespace(start=100, stop=1000)  # step indices of t_d and t_c
+    ends = _driving_ends(driving, 25)
+    assert ends[0] == 100 and ends[-1] == 999 and np.all(np.diff(ends) > 0) and np.all(np.diff(ends)[:-1] == 25)
+    tau = (ends - driving.start) / (driving.stop - driving.start)
+    assert mistiming(tau, tau) < 0.002
+    assert maximum_threshold(tau) > 0.998
+    assert _driving_ends(SimpleNamespace(start=100, stop=126), 25).tolist() == [100, 125]  # already on the grid
+    assert _driving_ends(SimpleNamespace(start=5, stop=5), 25).size == 0
+
+
 def test_overshooting_estimate_adapts_early():
     true = np.arange(11) / 10.0
     est = np.array([0.0, 0.3, 1.0, 0.9, 0.8, 0.9, 1.2, 1.1, 1.0, 1.0, 1.0])
