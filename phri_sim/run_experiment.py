@@ -280,15 +280,18 @@ def _online_settings(args, models: Path) -> dict:
     }
 
 
-def _check_online_settings(args, out: Path, experiment: ExperimentDef, quick: bool, models: Path) -> None:
+def _check_online_settings(
+    args, out: Path, experiment: ExperimentDef, quick: bool, models: Path, settings: dict
+) -> None:
     """With ``--skip-existing``, refuse a run in ``out`` that is another run, or whose models were others or ran at
     another update rate or latency than asked (checked before the models are loaded). A run of an older version,
-    whose ``run.json`` lacks the online settings, is checked against its summary's copy of them."""
+    whose ``run.json`` lacks the online settings (``settings``, from :func:`_online_settings`), is checked against
+    its summary's copy of them."""
     from phri_sim.data import read_json
 
     if not (args.skip_existing and (out / "trials.parquet").is_file()):
         return
-    check_same_run(out, experiment, CollectionOptions(seed=args.seed, online=_online_settings(args, models)), quick)
+    check_same_run(out, experiment, CollectionOptions(seed=args.seed, online=settings), quick)
     summary = read_json(out / "summary.json")
     online = summary.get("online", {})
     stored = online.get("online_config", {}) if isinstance(online, dict) else {}
@@ -298,7 +301,7 @@ def _check_online_settings(args, out: Path, experiment: ExperimentDef, quick: bo
                 f"{out} was run with {key} = {stored[key]}, not {asked}: give the same option, or another --out"
             )
     # The models by their weights' checksums (a path may name them differently); unreadable ones fail at loading.
-    stored_sums, asked_sums = online.get("models_sha256"), _weights_checksums(models)
+    stored_sums, asked_sums = online.get("models_sha256"), settings["models_sha256"]
     if isinstance(stored_sums, dict) and asked_sums is not None and stored_sums != asked_sums:
         raise PhriSimError(
             f"{out} was run with other models ({online.get('models')}) than those in {models}: give the same "
@@ -323,13 +326,13 @@ def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Pat
     from phri_sim.online_report import online_section
 
     models = args.models if args.models is not None else _default_out("A", quick) / "models"
-    _check_online_settings(
-        args, args.out if args.out is not None else _default_out(folder, quick), experiment, quick, models
-    )
+    settings = _online_settings(args, models)  # read once: checked here, recorded in run.json by the collection
+    out = args.out if args.out is not None else _default_out(folder, quick)
+    _check_online_settings(args, out, experiment, quick, models, settings)
     loaded = OnlineModels.load(models)  # fail early, with the reason and the command that makes them
     config = OnlineConfig(update_every_steps=args.update_every, latency_steps=args.latency_steps)
     factory = OnlinePolicyFactory(str(models), config)
-    out = run_collection(args, experiment, folder, quick, policy_factory=factory, online=_online_settings(args, models))
+    out = run_collection(args, experiment, folder, quick, policy_factory=factory, online=settings)
     title = experiment.name
     section = online_section(load_run(out), title, args.update_every, args.latency_steps)
     section["models"] = str(models)
