@@ -545,7 +545,8 @@ class VirtualSubject:
             # The pace is the inverse slowdown of the felt damping against that threshold, written the other way
             # round: slowdown(b_noticed, relative to b_felt).
             rate = min(1.0, par.damping_slowdown(b_noticed, reference_ns_per_m=self._b_slow))
-            self._plan_clock += self.dt * (0.1 if self._aligning else rate)
+            # Lining up, the plan waits (its clock at a tenth of the pace), and the pace still applies.
+            self._plan_clock += self.dt * rate * (0.1 if self._aligning else 1.0)
             i = min(round(self._plan_clock / self.dt), plan.pos.shape[0] - 1)
             target_p, target_v, target_a = plan.pos[i], plan.vel[i] * rate, plan.acc[i] * rate * rate
             if self._aligning:

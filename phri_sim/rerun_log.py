@@ -474,7 +474,7 @@ def write_recording(
     Raises:
         MissingDependencyError: Rerun is not installed.
         ConfigError: Two trials share an id, or :func:`log_trial` rejected one (a ValueError).
-        RuntimeError: Rerun logging is disabled (``RERUN=off``).
+        ConfigError: ... or Rerun logging is disabled in this process (the ``RERUN`` environment variable is off).
     """
     rr = _rerun()
     path = Path(path)
@@ -483,7 +483,7 @@ def write_recording(
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
     stream = rr.RecordingStream(application_id, recording_id=uuid.uuid4(), default_enabled=True)
     if not stream.is_enabled():
-        raise RuntimeError("Rerun logging is disabled in this process (the RERUN environment variable is 'off'?)")
+        raise ConfigError("Rerun logging is disabled in this process (the RERUN environment variable is 'off'?)")
     try:
         stream.save(tmp)
         seen: list[tuple[str, str]] = []

@@ -201,3 +201,20 @@ def test_import_without_rerun_gives_install_hint(tmp_path: Path) -> None:
     assert "IMPORT-ERROR:" in out.stdout
     assert "pip install rerun-sdk" in out.stdout
     assert not (tmp_path / "x.rrd").exists()
+
+
+def test_rerun_switched_off_is_a_clear_error(tmp_path: Path) -> None:
+    # RERUN=off disables every recording stream of the process: the writer says so instead of writing an empty file.
+    pytest.importorskip("rerun")
+    code = (
+        "import phri_sim.rerun_log as m\n"
+        "from phri_sim.errors import ConfigError\n"
+        "try:\n"
+        f"    m.write_recording({str(tmp_path / 'x.rrd')!r}, [])\n"
+        "except ConfigError as e:\n"
+        "    print('CONFIG-ERROR:', e)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "RERUN": "off"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120, check=True)
+    assert "CONFIG-ERROR: Rerun logging is disabled" in out.stdout, out.stdout + out.stderr
+    assert list(tmp_path.iterdir()) == []

@@ -163,3 +163,38 @@ def test_after_the_retract_cue_the_subject_pulls_the_tool_back():
     along = forces @ np.array(task.normal)
     assert abs(np.median(along[500:900])) < 2.0  # holding, before the cue [N]
     assert np.median(along[-250:]) < -10.0  # pulling back, against the drilling direction [N]
+
+
+def test_the_planned_target_moves_at_the_speed_it_asks_for_while_lining_up():
+    # Lining up over the aim near the surface, the plan's clock runs slowly; once the robot feels heavier than planned
+    # (rate < 1) the target must still move along the normal at the velocity it feeds forward. The clock used to
+    # advance at 0.1 of real time, ignoring the rate, while the velocity was scaled by it (1/rate too fast a target).
+    from phri_sim.human import _S_BHAT, Cues, Mode, TaskGeometry, TrialContext, VirtualSubject
+    from phri_sim.testbed import SIGNAL_COLUMNS
+
+    subject = dataclasses.replace(SUBJECTS["S1"], replan_lag_m=0.2)  # no re-plan while held still
+    home = (0.5, 0.0, 0.4)
+    task = TaskGeometry(home_m=home, target_center_m=(0.68, 0.0, 0.4), target_diameter_m=0.02, iod=4.0)
+    normal = np.array(task.normal)
+    human = VirtualSubject(subject, task, TrialContext(), np.random.default_rng(0))
+    row = np.zeros(len(SIGNAL_COLUMNS))
+    xyz = [SIGNAL_COLUMNS.index(c) for c in ("x", "y", "z")]
+    row[xyz] = home
+    cues = Cues(grab_s=0.0, go_s=1.5)
+    k = 0
+    while human.mode != Mode.DRIVING:
+        human.act(0.002 * k, row, cues)
+        k += 1
+    # Hold the tip 5 mm in front of the surface, 3 radii to the side of the aim, and make the robot feel heavy.
+    row[xyz] = np.array(task.target_center_m) - 0.005 * normal + np.array([0.0, 0.03, 0.0])
+    human._hs[_S_BHAT] = 500.0
+    human._b_slow = 500.0
+    targets = []
+    human._apply = lambda kind, vision, p, v, *rest: targets.append((p @ normal, v @ normal)) or np.zeros(3)
+    for j in range(1500):  # 3 s
+        human.act(0.002 * (k + j), row, cues)
+    assert human._aligning and human.n_replans == 0
+    along_m, feed_mps = np.array(targets[500:]).T  # after the felt-damping filter has settled
+    moved_m, fed_m = along_m[-1] - along_m[0], float(np.sum(feed_mps[1:]) * 0.002)
+    assert fed_m > 1e-4, fed_m  # the clock does run: the test measures something
+    assert moved_m == pytest.approx(fed_m, rel=0.1), (moved_m, fed_m)
