@@ -82,6 +82,12 @@ class SpindleConfig:
             if not 0.0 <= value <= hi:
                 raise ConfigError(f"spindle {key}={value!r} must be in [0, {hi:g}]")
 
+    @property
+    def lip_frequency_hz(self) -> float:
+        """The two-lip ripple's frequency [Hz], twice the spindle's: the fastest part of its force, which the control
+        step must sample (the testbed checks it against its own control period)."""
+        return 2.0 * self.speed_rpm / 60.0
+
 
 class Spindle:
     """Computes the spindle's force on the motor body at each control step.

@@ -302,7 +302,10 @@ class OnlinePolicy(DampingPolicy):
 
     def signals(self, n: int) -> dict[str, np.ndarray]:
         """The online outputs of the first ``n`` steps, as extra signal columns."""
-        return {"phase_pred": self.phase_pred[:n].copy(), "progress_est": self.progress_est[:n].copy()}
+        phase, progress = self.phase_pred[:n].copy(), self.progress_est[:n].copy()
+        if 0 < self._k < n:  # the step a trial stopped on got no update: the outputs in force then hold
+            phase[self._k :], progress[self._k :] = phase[self._k - 1], progress[self._k - 1]
+        return {"phase_pred": phase, "progress_est": progress}
 
     @property
     def t_adapt(self) -> float | None:

@@ -13,7 +13,15 @@ from phri_sim.drilling import SPINDLE_SWITCH_ON
 from phri_sim.metrics import SUBTASK_NAMES, r2, rmse, weighted_f1_from_confusion
 from phri_sim.stats import long_to_wide, median_iqr, pairwise_wilcoxon
 
-__all__ = ["PAPER", "online_section", "pair_units", "split_progress_pairs", "total_confusion", "trial_progress_pairs"]
+__all__ = [
+    "PAPER",
+    "adaptation_counts",
+    "online_section",
+    "pair_units",
+    "split_progress_pairs",
+    "total_confusion",
+    "trial_progress_pairs",
+]
 
 PAPER = {
     "B": {
@@ -90,6 +98,18 @@ def split_progress_pairs(
     return _split(_scored_steps(run, trial_id), split_at_s)
 
 
+def adaptation_counts(trials: pd.DataFrame) -> tuple[int, int, int]:
+    """C3's adaptation before Contact: ``(adapted, reached, failed)``, the C3 trials adapted before Contact, those
+    that reached Contact (whatever their status: a trial that stopped after a late adaptation, by a bounce or a
+    protective stop, is what the share is there to catch) and how many of these failed."""
+    c3 = trials[trials.controller == "C3"] if "controller" in trials else trials.iloc[0:0]
+    if c3.empty or "t_c" not in c3:
+        return 0, 0, 0
+    reached = c3[np.isfinite(c3.t_c.astype(float))]
+    adapted = int(reached.adapted_before_contact.eq(True).sum()) if "adapted_before_contact" in reached else 0
+    return adapted, len(reached), int((reached.status != "ok").sum())
+
+
 def _pooled_regression(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, float]:
     """RMSE and R^2 over the concatenated (truth, estimate) pairs; NaN with fewer than three points."""
     if not pairs:
@@ -133,7 +153,8 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     deployed = c3 if len(c3) else ok
     pooled_rmse, pooled_r2 = _pooled_regression([pairs[t] for t in deployed.trial_id])
     all_rmse, all_r2 = _pooled_regression(list(pairs.values()))
-    adapted = float(c3.adapted_before_contact.mean()) if len(c3) else math.nan
+    n_adapted, n_reached, n_reached_failed = adaptation_counts(run.trials)
+    adapted = n_adapted / n_reached if n_reached else math.nan
     # Under C3 the estimate matters until the adaptation; after it the damping is b_high whatever it says, and
     # the subject, feeling the heavier robot, moves unlike any of A's training trials (A adapted at Contact).
     split = [_split(scored[r.trial_id], r.t_adapt) for r in c3.itertuples() if math.isfinite(r.t_adapt)]
@@ -152,6 +173,8 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
             "rmse_all_controllers": all_rmse,
             "r2_all_controllers": all_r2,
             "adapted_share": adapted,
+            "adapted_trials": n_adapted,
+            "c3_trials_reaching_contact": n_reached,
             "paper": paper,
             "detector_us": float(ok.detector_us.mean()),
             "estimator_us": float(ok.estimator_us.mean()),
@@ -185,8 +208,9 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
         f"R^2 over the short range of lambda left, so compare the RMSE) | {rmse_after:.4f}, {r2_after:.4f} | |",
         f"| Driving from the adaptation to Contact, median (C3; of {data['driving_s_c3']:.2f} s of Driving) | "
         f"{data['driving_after_adaptation_s']:.2f} s | |",
-        f"| C3 trials adapted before Contact | {_pct(adapted)} ({int(c3.adapted_before_contact.sum())} of "
-        f"{len(c3)}) | {_pct(paper.get('adapted_share'))} |",
+        f"| C3 trials adapted before Contact (of those that reached it) | {_pct(adapted)} ({n_adapted} of "
+        f"{n_reached}{f', {n_reached_failed} of them failed' if n_reached_failed else ''}) | "
+        f"{_pct(paper.get('adapted_share'))} |",
         f"| inference per step: LSTM detector | {data['detector_us']:.0f} us | |",
         f"| inference per step: CNN estimator (while Driving) | {data['estimator_us']:.0f} us | |",
         "",

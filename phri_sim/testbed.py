@@ -405,7 +405,7 @@ class Testbed:
         self._spindle: Spindle | None = None
         if self.sim.cut_joint is not None:
             self._spindle = Spindle(config.spindle, rng)
-            lip_hz = 2.0 * config.spindle.speed_rpm / 60.0
+            lip_hz = config.spindle.lip_frequency_hz
             if lip_hz >= 0.5 / config.control_period_s:  # sampled once per control step
                 raise ConfigError(
                     f"the spindle's two-lip ripple ({lip_hz:g} Hz) is above the Nyquist frequency of the "

@@ -68,6 +68,18 @@ def test_voting_buffer_majority_of_100_steps(models_dir):
     np.testing.assert_array_equal(switch + 1, [250, 550, 1550])
 
 
+def test_the_step_a_trial_stopped_on_keeps_the_outputs_in_force(models_dir):
+    # A protective stop ends the trial inside the testbed's step, before the policy sees that step: its row holds
+    # the outputs of the step before (it read Idle, 0, and was scored so).
+    policy = OnlinePolicy("C3", OnlineModels.load(models_dir))
+    _script(policy, phases, lambda k: 0.3)
+    _run(policy, 1000)  # Driving is voted from step 550
+    out = policy.signals(1001)
+    assert out["phase_pred"][999] == 2 and out["phase_pred"][1000] == 2
+    assert out["progress_est"][1000] == pytest.approx(0.3)
+    np.testing.assert_array_equal(policy.signals(1000)["phase_pred"], out["phase_pred"][:1000])
+
+
 def test_damping_laws(models_dir):
     models = OnlineModels.load(models_dir)
     levels = DampingLevels()
@@ -343,3 +355,22 @@ def test_the_learned_controllers_refuse_another_control_period(models_dir):
         policy.update(0.004, row, Cues())
     policy.reset(DampingLevels())  # at 2 ms it runs
     assert all(np.isfinite(policy.update(k * 0.002, row, Cues())) for k in range(3))
+
+
+def test_the_adaptation_share_counts_failed_trials_that_reached_contact():
+    import pandas as pd
+
+    from phri_sim.online_report import adaptation_counts
+
+    nan = float("nan")
+    trials = pd.DataFrame(
+        {
+            "controller": ["C3", "C3", "C3", "C3", "C2"],
+            "status": ["ok", "ok", "failed", "failed", "ok"],
+            "t_c": [5.0, 6.0, 5.5, nan, 5.0],  # the last C3 one stopped before Contact
+            "adapted_before_contact": [True, False, False, nan, False],
+        }
+    )
+    # A trial that bounced off after adapting too late is the one the share must not drop.
+    assert adaptation_counts(trials) == (1, 3, 1)
+    assert adaptation_counts(trials[trials.controller == "C2"]) == (0, 0, 0)
