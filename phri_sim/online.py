@@ -6,7 +6,11 @@ detected subtask (the buffer starts empty, at Idle, and votes over what it holds
 detected subtask, or, if that is not among the tied ones, goes to the first of them in subtask order). While the
 detected subtask is Driving, the motion estimator (the CNN for trajectory progress) estimates the progress from the
 window of Driving data since the detected onset (the start of the current detected Driving episode: a return to Idle
-or Tool-Attachment ends an episode, a flicker to Contact does not). Controllers:
+or Tool-Attachment ends an episode, a flicker to Contact does not). The training windows start at the true onset
+(the protocol's t_d); online the onset is the detected one, which comes at least 51 steps (the vote's majority)
+after the detector's first Driving prediction and can come early, during the hold: the estimator reads the elapsed
+Driving time from the window's zero padding, so it sees the shift as movement, as the paper's estimator, also
+started by its detector, did. Controllers:
 
 * **C1**: fixed b = 500 Ns/m (the models still run, for the online metrics);
 * **C2**: the detector alone adapts b: b_med in Idle and Tool-Attachment, b_low in Driving, b_high in Contact;
