@@ -473,8 +473,8 @@ def write_recording(
 
     Raises:
         MissingDependencyError: Rerun is not installed.
-        ConfigError: Two trials share an id, or :func:`log_trial` rejected one (a ValueError).
-        ConfigError: ... or Rerun logging is disabled in this process (the ``RERUN`` environment variable is off).
+        ConfigError: Two trials share an id, :func:`log_trial` rejected one (a ValueError), or Rerun logging is
+            disabled in this process (the ``RERUN`` environment variable is off).
     """
     rr = _rerun()
     path = Path(path)

@@ -181,10 +181,11 @@ def test_the_planned_target_moves_at_the_speed_it_asks_for_while_lining_up():
     xyz = [SIGNAL_COLUMNS.index(c) for c in ("x", "y", "z")]
     row[xyz] = home
     cues = Cues(grab_s=0.0, go_s=1.5)
-    k = 0
-    while human.mode != Mode.DRIVING:
+    for k in range(2000):  # GRAB at 0 s, GO at 1.5 s: Driving a reaction time later
+        if human.mode == Mode.DRIVING:
+            break
         human.act(0.002 * k, row, cues)
-        k += 1
+    assert human.mode == Mode.DRIVING
     # Hold the tip 5 mm in front of the surface, 3 radii to the side of the aim, and make the robot feel heavy.
     row[xyz] = np.array(task.target_center_m) - 0.005 * normal + np.array([0.0, 0.03, 0.0])
     human._hs[_S_BHAT] = 500.0
