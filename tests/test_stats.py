@@ -50,6 +50,26 @@ def test_bonferroni_factor_and_pair_order(rng):
         assert row.significant == (min(1.0, 3 * reference.pvalue) < 0.05)
 
 
+def _exact_two_sided_p(diff: np.ndarray) -> float:
+    """The signed-rank test's exact two-sided p-value by enumerating every sign pattern (no ties, no zeros)."""
+    ranks = np.argsort(np.argsort(np.abs(diff))) + 1.0
+    w_plus = ranks[diff > 0].sum()
+    signs = (np.arange(2**diff.size)[:, None] >> np.arange(diff.size)) & 1  # every subset of ranks taken as "+"
+    null = signs @ ranks
+    mean = ranks.sum() / 2.0
+    return float(np.mean(np.abs(null - mean) >= abs(w_plus - mean) - 1e-9))
+
+
+def test_p_value_equals_an_exact_enumeration(rng):
+    # An independent reference, not scipy: for 12 distinct paired differences the exact null distribution of W+
+    # has 4096 equally likely sign patterns.
+    for shift in (0.0, 0.6, 1.5):
+        a = rng.normal(size=12)
+        b = a - shift - rng.normal(0.0, 1.0, 12)
+        row = pairwise_wilcoxon(pd.DataFrame({"A": a, "B": b})).iloc[0]
+        assert row["p_value"] == pytest.approx(_exact_two_sided_p(a - b), rel=1e-9)
+
+
 def test_bonferroni_caps_at_one(rng):
     values = pd.DataFrame(rng.normal(size=(12, 4)), columns=list("WXYZ"))
     result = pairwise_wilcoxon(values)
