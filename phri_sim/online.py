@@ -15,6 +15,9 @@ started by its detector, did. Controllers:
 * **C1**: fixed b = 500 Ns/m (the models still run, for the online metrics);
 * **C2**: the detector alone adapts b: b_med in Idle and Tool-Attachment, b_low in Driving, b_high in Contact;
 * **C3**: as C2, and b moves to b_high as soon as the estimated progress reaches the adaptation threshold (0.75).
+  The adaptation belongs to its Driving episode: when the episode ends (a false start during the hold, but also a
+  slow final approach that the detector reads as Tool-Attachment, as in one C3 trial of B), the adaptation goes
+  with it and the next episode starts from a fresh estimate.
 
 Every change goes along the 200 ms cubic. By default both models infer at every step; ``update_every_steps`` runs
 them less often (the prediction is held in between) and ``latency_steps`` delays their outputs, to reproduce the
