@@ -7,8 +7,8 @@ detected subtask, or, if that is not among the tied ones, goes to the first of t
 detected subtask is Driving, the motion estimator (the CNN for trajectory progress) estimates the progress from the
 window of Driving data since the detected onset (the start of the current detected Driving episode: a return to Idle
 or Tool-Attachment ends an episode, a flicker to Contact does not). The training windows start at the true onset
-(the protocol's t_d); online the onset is the detected one, which comes at least 51 steps (the vote's majority)
-after the detector's first Driving prediction and can come early, during the hold: the estimator reads the elapsed
+(the protocol's t_d); online the onset is the detected one, which comes about 50 steps (the vote's majority) after
+the detector's first Driving prediction and can come early, during the hold: the estimator reads the elapsed
 Driving time from the window's zero padding, so it sees the shift as movement, as the paper's estimator, also
 started by its detector, did. Controllers:
 
@@ -309,9 +309,12 @@ class OnlinePolicy(DampingPolicy):
 
     def signals(self, n: int) -> dict[str, np.ndarray]:
         """The online outputs of the first ``n`` steps, as extra signal columns."""
-        phase, progress = self.phase_pred[:n].copy(), self.progress_est[:n].copy()
-        if 0 < self._k < n:  # the step a trial stopped on got no update: the outputs in force then hold
-            phase[self._k :], progress[self._k :] = phase[self._k - 1], progress[self._k - 1]
+        done = min(n, self._k)  # the steps the policy updated
+        phase = np.zeros(n, dtype=self.phase_pred.dtype)
+        progress = np.full(n, np.nan, dtype=self.progress_est.dtype)
+        phase[:done], progress[:done] = self.phase_pred[:done], self.progress_est[:done]
+        if 0 < done < n:  # the step a trial stopped on got no update: the outputs in force then hold
+            phase[done:], progress[done:] = phase[done - 1], progress[done - 1]
         return {"phase_pred": phase, "progress_est": progress}
 
     @property

@@ -72,12 +72,15 @@ def test_the_step_a_trial_stopped_on_keeps_the_outputs_in_force(models_dir):
     # A protective stop ends the trial inside the testbed's step, before the policy sees that step: its row holds
     # the outputs of the step before (it read Idle, 0, and was scored so).
     policy = OnlinePolicy("C3", OnlineModels.load(models_dir))
-    _script(policy, phases, lambda k: 0.3)
+    _script(policy, phases, lambda k: k / 10000)  # a different estimate at every step
     _run(policy, 1000)  # Driving is voted from step 550
     out = policy.signals(1001)
     assert out["phase_pred"][999] == 2 and out["phase_pred"][1000] == 2
-    assert out["progress_est"][1000] == pytest.approx(0.3)
-    np.testing.assert_array_equal(policy.signals(1000)["phase_pred"], out["phase_pred"][:1000])
+    assert out["progress_est"][1000] == out["progress_est"][999] != out["progress_est"][998]
+    np.testing.assert_array_equal(policy.signals(1000)["progress_est"], out["progress_est"][:1000])
+    # Past the end of the step buffers (a stop on their last step) the outputs still cover every row.
+    longer = policy.signals(len(policy.phase_pred) + 1)
+    assert len(longer["phase_pred"]) == len(policy.phase_pred) + 1 and longer["phase_pred"][-1] == 2
 
 
 def test_damping_laws(models_dir):

@@ -191,11 +191,13 @@ def test_the_planned_target_moves_at_the_speed_it_asks_for_while_lining_up():
     human._hs[_S_BHAT] = 500.0
     human._b_slow = 500.0
     targets = []
+    # Record the target instead of computing the force: the hand-force kernel, which would adapt the damping
+    # estimate to what the (still) tool feels, never runs, so the felt pace stays that of 500 Ns/m.
     human._apply = lambda kind, vision, p, v, *rest: targets.append((p @ normal, v @ normal)) or np.zeros(3)
     for j in range(1500):  # 3 s
         human.act(0.002 * (k + j), row, cues)
     assert human._aligning and human.n_replans == 0
-    along_m, feed_mps = np.array(targets[500:]).T  # after the felt-damping filter has settled
+    along_m, feed_mps = np.array(targets[500:]).T  # the last 2 s, long enough for the plan's index to move
     moved_m, fed_m = along_m[-1] - along_m[0], float(np.sum(feed_mps[1:]) * 0.002)
     assert fed_m > 1e-4, fed_m  # the clock does run: the test measures something
     assert moved_m == pytest.approx(fed_m, rel=0.1), (moved_m, fed_m)
