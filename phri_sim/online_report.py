@@ -10,6 +10,7 @@ import pandas as pd
 
 from phri_sim.data import Run
 from phri_sim.drilling import SPINDLE_SWITCH_ON
+from phri_sim.errors import ConfigError
 from phri_sim.metrics import SUBTASK_NAMES, r2, rmse, weighted_f1_from_confusion
 from phri_sim.stats import long_to_wide, median_iqr, pairwise_wilcoxon
 
@@ -101,12 +102,20 @@ def split_progress_pairs(
 def adaptation_counts(trials: pd.DataFrame) -> tuple[int, int, int]:
     """C3's adaptation before Contact: ``(adapted, reached, failed)``, the C3 trials adapted before Contact, those
     that reached Contact (whatever their status: a trial that stopped after a late adaptation, by a bounce or a
-    protective stop, is what the share is there to catch) and how many of these failed."""
+    protective stop, is what the share is there to catch) and how many of these failed.
+
+    Raises:
+        ConfigError: when C3 trials are there but a column the count needs is not (a table that is not an
+            online run's, whose share would otherwise read 0).
+    """
     c3 = trials[trials.controller == "C3"] if "controller" in trials else trials.iloc[0:0]
-    if c3.empty or "t_c" not in c3:
+    if c3.empty:
         return 0, 0, 0
+    missing = sorted({"t_c", "adapted_before_contact", "status"} - set(c3.columns))
+    if missing:
+        raise ConfigError(f"the trials table has C3 trials but no {', '.join(missing)} column: not an online run's")
     reached = c3[np.isfinite(c3.t_c.astype(float))]
-    adapted = int(reached.adapted_before_contact.eq(True).sum()) if "adapted_before_contact" in reached else 0
+    adapted = int(reached.adapted_before_contact.eq(True).sum())
     return adapted, len(reached), int((reached.status != "ok").sum())
 
 

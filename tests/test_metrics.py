@@ -346,6 +346,21 @@ def test_slow_drift_is_removed():
     assert oscillation_peak(t, np.full_like(t, 0.02), 0.0, t[-1]) == pytest.approx(0.0, abs=1e-12)
 
 
+def test_the_detrending_filter_is_a_zero_phase_eighth_order_butterworth():
+    # Against the analytic response, not scipy's filter design: an n-th order Butterworth high-pass has
+    # |H(f)|^2 = 1 / (1 + (fc / f)^(2 n)), and a forward-backward pass applies |H|^2. Read in the middle of a
+    # 60 s segment, away from the edges, against the same sine detrended at a cutoff far below it. At 0.4 Hz
+    # order 8 passes 2.74 %; orders 6 and 10 would pass 6.43 % and 1.14 %, a single pass 16.5 %.
+    t = np.arange(0.0, 60.0, 1.0 / FS)
+    for freq_hz in (0.4, 0.45, 0.6):
+        v = 0.01 * np.sin(2 * np.pi * freq_hz * t + 0.3)
+        f, t_seg, sxx = oscillation_spectrogram(t, v, 0.0, t[-1])
+        _, _, unfiltered = oscillation_spectrogram(t, v, 0.0, t[-1], cutoff_hz=0.02)
+        k, middle = np.argmin(np.abs(f - freq_hz)), (t_seg > 20.0) & (t_seg < 40.0)
+        gain = np.median(sxx[k, middle] / unfiltered[k, middle])
+        assert gain == pytest.approx(1.0 / (1.0 + (0.5 / freq_hz) ** 16), rel=0.02)
+
+
 def test_a_stop_at_impact_reads_as_oscillation_too():
     # The metric reads the tool's stop at the start of Contact, not only an oscillation (as its docstring says): a
     # decay from 1.2 cm/s to rest (time constant 50 ms) reads about 1.7 mm/s, a third of a 1 cm/s sine's 5 mm/s.
@@ -370,7 +385,10 @@ def test_task_metrics_bundle():
     m = task_metrics(t, fh, v, 0.0, 2.0, 5.0)
     assert isinstance(m, TaskMetrics)
     assert m.fh_avg_n == pytest.approx(10.0, rel=1e-12)
-    assert m.effort_j == pytest.approx(total_effort(t, fh, v, 0.0, 2.0), rel=1e-12)
+    # By hand (eqs. 7, 8): the sample at t_c = 2 s is Contact's first, at rest along the Driving direction, so the
+    # trapezoid's last 2 ms interval reads half the speed: 0.05 m/s over 1.999 s of the 2 s.
+    assert m.v_avg_mps == pytest.approx(0.05 * 1.999 / 2.0, rel=1e-12)
+    assert m.effort_j == pytest.approx(10.0 * 0.05 * 1.999, rel=1e-12)
     assert m.osc_peak == pytest.approx(oscillation_peak(t, v[:, 0], 2.0, 5.0), rel=1e-12)
     assert m.osc_peak == pytest.approx(0.005, rel=0.10)
     assert set(m.as_dict()) == {"fh_avg_n", "v_avg_mps", "effort_j", "osc_peak"}

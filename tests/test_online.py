@@ -377,3 +377,6 @@ def test_the_adaptation_share_counts_failed_trials_that_reached_contact():
     # A trial that bounced off after adapting too late is the one the share must not drop.
     assert adaptation_counts(trials) == (1, 3, 1)
     assert adaptation_counts(trials[trials.controller == "C2"]) == (0, 0, 0)
+    # A table without the column would otherwise read as 0 of 3 adapted.
+    with pytest.raises(ConfigError, match="adapted_before_contact"):
+        adaptation_counts(trials.drop(columns="adapted_before_contact"))
