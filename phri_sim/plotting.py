@@ -953,10 +953,12 @@ def pick_adaptation_trial(trials: pd.DataFrame, controller: str = "C3") -> str |
 
 
 def _threshold(run: Run) -> float:
-    for section in ("online", "online_config", "config"):
-        value = (run.info.get(section) or {}).get("adaptation_threshold") if isinstance(run.info, dict) else None
-        if isinstance(value, int | float) and math.isfinite(value):
-            return float(value)
+    """λ* as the run used it: ``summary.json``'s ``online.online_config.adaptation_threshold`` (run_experiment
+    writes it there); the default where a run does not record it."""
+    online = run.summary.get("online") if isinstance(run.summary, dict) else None
+    value = ((online or {}).get("online_config") or {}).get("adaptation_threshold")
+    if isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value):
+        return float(value)
     return DEFAULT_ADAPTATION_THRESHOLD
 
 
@@ -967,7 +969,7 @@ def plot_adaptation(run: Run, trial_id: str | None = None, threshold: float | No
     Args:
         run: Experiment B or C.
         trial_id: Default :func:`pick_adaptation_trial` (a C3 trial).
-        threshold: λ*; default from the run's ``run.json``, else 0.75.
+        threshold: λ*; default the one the run used (``summary.json``, ``online.online_config``), else 0.75.
     """
     trial_id = trial_id or pick_adaptation_trial(run.trials)
     fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True, height_ratios=[1, 1.3, 1.6], layout="constrained")

@@ -37,7 +37,14 @@ class DampingPolicy:
         raise NotImplementedError
 
     def update(self, t: float, row: np.ndarray, cues: Cues) -> float:
-        """The damping target [Ns/m] after the step that produced ``row`` at time ``t``."""
+        """The damping target [Ns/m] after the step that produced ``row`` at time ``t``.
+
+        ``row`` is the whole recorded step (``SIGNAL_COLUMNS``). A real controller has ``t``, ``b``, ``x..z``,
+        ``vx..vz``, ``vref_x..z``, ``fh_x..z``, ``fint_x..z`` and ``q1..q7`` (the two force sensors and the robot's
+        own state); the others (``fh_applied_*``, the force the virtual subject applied, ``fenv_*``, ``depth``,
+        ``contact``, ``q_workpiece``) are the simulator's ground truth, there for analysis and oracle baselines.
+        The learned controllers read ``vx..vz``, ``fh_x..z`` and ``fint_x..z`` only.
+        """
         raise NotImplementedError
 
     @property

@@ -194,6 +194,8 @@ def run_collection(
     if args.skip_existing and (out / "trials.parquet").is_file():
         check_same_run(out, experiment, options, quick)  # skipping must not pass another run off as this one
         print(f"Experiment {name}: collection exists in {out}, skipped (--skip-existing)")
+        if args.rerun is not None:  # the recording asked for is written from the existing data
+            _write_rerun(args, out, experiment, folder, quick)
         return out
     result = collect(experiment, out, options, quick=quick)
     summary = collection_summary(
@@ -411,8 +413,8 @@ def main(argv: list[str] | None = None) -> int:
             run_online(args, b, "B", True)
             run_online(args, c, "C", True)
             print(f"Reports: {', '.join(str(_default_out(n, True) / 'report.md') for n in 'ABC')}")
-        elif args.experiment == "A":
-            out = run_collection(args, definitions[0], "A", args.quick)
+        elif definitions[0].name == "A":  # A, or a definition that keeps A's name: the offline stage as well
+            out = run_collection(args, definitions[0], _folder(args.experiment), args.quick)
             run_learning(args, out, args.quick)
         elif online:  # B, C or a variant of them: the learned models online
             run_online(args, definitions[0], _folder(args.experiment), args.quick)

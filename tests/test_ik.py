@@ -26,9 +26,15 @@ def test_dls_tracks_twist_and_keeps_posture_in_null_space(rng):
     jac = rng.normal(size=(6, 7))
     twist = rng.normal(size=6) * 0.01
     posture = rng.normal(size=7) * 0.01
-    out = np.empty(7)
+    out, task_only = np.empty(7), np.empty(7)
     dls_joint_velocity(jac, twist, posture, 1e-6, np.full(7, 100.0), out)
+    dls_joint_velocity(jac, twist, np.zeros(7), 1e-6, np.full(7, 100.0), task_only)
     np.testing.assert_allclose(jac @ out, twist, atol=1e-8)
+    # The posture term is the posture velocity projected onto the null space, N = I - J^+ J (numpy's pseudo-
+    # inverse, not the kernel's damped solve): present, and invisible to the task.
+    null = np.eye(7) - np.linalg.pinv(jac) @ jac
+    np.testing.assert_allclose(out - task_only, null @ posture, atol=1e-8)
+    assert np.linalg.norm(null @ posture) > 1e-3
 
 
 def test_orientation_error_is_the_rotation_vector_for_small_angles(rng):

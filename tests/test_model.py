@@ -80,6 +80,8 @@ def test_scene_simulates_without_warnings(workpiece, rng):
 @pytest.mark.parametrize("workpiece", SCENES)
 def test_conditions_are_applied_by_code(workpiece):
     conditions = SceneConditions(workpiece=workpiece, lp_m=0.2, target_offset_m=(-0.05, 0.03), target_diameter_m=0.03)
+    files = sorted(scene_path(workpiece).parent.rglob("*.xml"))
+    before = {path: path.read_bytes() for path in files}
     model = build_model(conditions)
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
@@ -90,8 +92,9 @@ def test_conditions_are_applied_by_code(workpiece):
     target = data.geom("target")
     np.testing.assert_allclose(target.xpos[1:] - tip[1:], [-0.05, 0.03], atol=1e-9)
     assert model.geom("target").size[0] == pytest.approx(0.015)
-    # The scene file itself is untouched by code.
-    assert "0.965" in scene_path(workpiece).read_text() or "0.98" in scene_path(workpiece).read_text()
+    # The model files themselves are untouched by code.
+    assert scene_path(workpiece) in before
+    assert {path: path.read_bytes() for path in files} == before
 
 
 def test_spring_stiffness_in_the_scene():

@@ -78,6 +78,13 @@ def _saved(obj, zipfile: bool = True) -> bytes:
 def test_the_valid_model_loads(good):
     model = _load(good)
     assert model.normalizer == NORMALIZER
+    # The weights are the ones saved: the network _save built from seed 0, tensor by tensor.
+    torch.manual_seed(0)
+    saved = build_network(architecture("lstm", N, len(SUBTASK_NAMES), DETECTOR_WINDOW.steps)).state_dict()
+    loaded = model.network.state_dict()
+    assert list(loaded) == list(saved)
+    for name, tensor in saved.items():
+        assert torch.equal(loaded[name], tensor), name
 
 
 def test_integer_normalization_still_loads(bad):

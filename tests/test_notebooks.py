@@ -232,3 +232,17 @@ def test_a_study_refuses_runs_that_differ_in_the_setting_it_holds(tmp_path):
         plot_update_rate_study([run(1, 0), run(10, 50)])
     with pytest.raises(DatasetError, match="update_every_steps"):
         plot_latency_study([run(1, 0), run(10, 50)])
+
+
+def test_the_adaptation_plot_draws_the_threshold_the_run_used(tmp_path):
+    import pandas as pd
+
+    from phri_sim.data import Run
+    from phri_sim.plotting import DEFAULT_ADAPTATION_THRESHOLD, _threshold
+
+    def run(summary: dict) -> Run:
+        return Run(path=tmp_path, trials=pd.DataFrame(), summary=summary, info={})
+
+    assert _threshold(run({"online": {"online_config": {"adaptation_threshold": 0.6}}})) == 0.6
+    for summary in ({}, {"online": {}}, {"online": {"online_config": {"adaptation_threshold": None}}}):
+        assert _threshold(run(summary)) == DEFAULT_ADAPTATION_THRESHOLD == 0.75

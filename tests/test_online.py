@@ -211,21 +211,62 @@ def test_a_trial_longer_than_the_buffers(models_dir):
         OnlineConfig(max_steps=0)
 
 
-def test_numba_and_torch_backends_agree(models_dir, rng):
-    models = OnlineModels.load(models_dir)
-    outs = []
+@pytest.fixture(scope="module")
+def sensitive_models_dir(tmp_path_factory):
+    """Untrained networks with their weights scaled by 4, so that their outputs change with the input (at the
+    initial scale the detector reads one class whatever it is fed)."""
+    folder = tmp_path_factory.mktemp("sensitive_models")
+    torch.manual_seed(0)
+    for name, task, window, kind, outputs, target in (
+        ("detector", "subtask", DETECTOR_WINDOW, "lstm", 4, "phase"),
+        ("estimator", "progress", ESTIMATOR_WINDOW, "cnn", 1, "lambda"),
+    ):
+        arch = architecture(kind, len(window.features), outputs, window.steps)
+        network = build_network(arch)
+        with torch.no_grad():
+            for parameter in network.parameters():
+                parameter.mul_(4.0)
+        norm = Normalizer(tuple([0.0] * len(window.features)), tuple([1.0] * len(window.features)))
+        save_model(folder, name, network, task=task, target=target, window=window, normalizer=norm,
+                   arch=arch, classes=list(SUBTASK_NAMES) if task == "subtask" else None)  # fmt: skip
+    return folder
+
+
+def _noisy_run(policy: OnlinePolicy, steps: int) -> None:
+    policy.reset(DampingLevels())
+    row = np.zeros(len(SIGNAL_COLUMNS))
+    gen = np.random.default_rng(1)
+    for k in range(steps):
+        row[5:8] = gen.normal(0, 0.05, 3)
+        row[11:14] = gen.normal(0, 5, 3)
+        row[20:23] = gen.normal(0, 5, 3)
+        policy.update(k * 0.002, row, Cues())
+
+
+def test_numba_and_torch_backends_agree(sensitive_models_dir):
+    """Both backends give the same raw detector label at every step and the same estimate (float32 kernels against
+    torch), on the windows the policy builds from noisy signals."""
+    models = OnlineModels.load(sensitive_models_dir)
+    labels, estimates = [], []
     for backend in ("numba", "torch"):
         policy = OnlinePolicy("C3", models, OnlineConfig(backend=backend))
-        policy.reset(DampingLevels())
-        row = np.zeros(len(SIGNAL_COLUMNS))
-        gen = np.random.default_rng(1)
-        for k in range(600):
-            row[5:8] = gen.normal(0, 0.05, 3)
-            row[11:14] = gen.normal(0, 5, 3)
-            row[20:23] = gen.normal(0, 5, 3)
-            policy.update(k * 0.002, row, Cues())
-        outs.append(policy.phase_pred[:600].copy())
-    np.testing.assert_array_equal(outs[0], outs[1])
+        raw: list[int] = []
+        real = policy._run_detector
+        policy._run_detector = lambda w, real=real, raw=raw: raw.append(real(w)) or raw[-1]
+        _noisy_run(policy, 600)
+        labels.append(np.array(raw))
+        # The estimator runs only in voted Driving: script the detector, keep the estimator network.
+        scripted = OnlinePolicy("C3", models, OnlineConfig(backend=backend))
+        scripted._run_detector = lambda w, p=scripted: int(phases(p._k))
+        _noisy_run(scripted, 1200)
+        estimates.append(scripted.progress_est[:1200].copy())
+    assert len(labels[0]) == 600 and len(np.unique(labels[0])) >= 2  # the comparison sees more than one class
+    np.testing.assert_array_equal(labels[0], labels[1])
+    driving = np.isfinite(estimates[0])
+    assert driving.sum() > 500 and np.ptp(estimates[0][driving]) > 1e-3  # estimates that vary, from step 550
+    np.testing.assert_array_equal(driving, np.isfinite(estimates[1]))
+    # float32 kernels against torch, the rounding amplified by the scaled weights: 2e-5 at most here.
+    np.testing.assert_allclose(estimates[0][driving], estimates[1][driving], rtol=1e-4, atol=1e-4)
 
 
 def test_bad_online_config():
@@ -380,3 +421,61 @@ def test_the_adaptation_share_counts_failed_trials_that_reached_contact():
     # A table without the column would otherwise read as 0 of 3 adapted.
     with pytest.raises(ConfigError, match="adapted_before_contact"):
         adaptation_counts(trials.drop(columns="adapted_before_contact"))
+
+
+def test_the_report_scores_the_estimator_before_and_after_the_adaptation(tmp_path):
+    """online_section's split figures on a hand-made run of three C3 trials, against sklearn on the pairs picked
+    here: true Driving, an estimate and a true lambda; before t_adapt or from it on; the unadapted trial in
+    neither part (it is in the pooled figure)."""
+    import pandas as pd
+    from sklearn.metrics import mean_squared_error, r2_score
+
+    from phri_sim.data import Run
+    from phri_sim.online_report import online_section
+
+    gen = np.random.default_rng(5)
+    (tmp_path / "signals").mkdir()
+    t_adapt = {"a": 1.0, "b": 1.4, "c": math.nan}
+    before, after, pooled = [], [], []
+    for trial_id in t_adapt:
+        n = 120
+        t = np.arange(n) * 0.02
+        phase = np.r_[np.ones(20, int), np.full(80, 2), np.full(20, 3)]
+        lam = np.where(phase == 2, np.clip((t - 0.4) / 1.6, 0, 1), np.nan)
+        est = lam + gen.normal(0, 0.08, n)
+        est[gen.random(n) < 0.1] = np.nan  # steps without an estimate are not scored
+        est[phase != 2] = gen.random((phase != 2).sum())  # nor are those outside true Driving
+        pd.DataFrame({"t": t, "phase": phase, "lam": lam, "progress_est": est}).to_parquet(
+            tmp_path / "signals" / f"{trial_id}.parquet"
+        )
+        scored = (phase == 2) & np.isfinite(est)
+        pooled.append((lam[scored], est[scored]))
+        if math.isfinite(t_adapt[trial_id]):
+            early = scored & (t < t_adapt[trial_id])
+            before.append((lam[early], est[early]))
+            after.append((lam[scored & ~early], est[scored & ~early]))
+    one = {m: 1.0 for m in ("fh_avg_n", "v_avg_mps", "effort_j", "osc_peak", "online_accuracy")}
+    one |= {m: 1.0 for m in ("online_weighted_f1", "estimator_rmse", "estimator_r2", "estimator_coverage")}
+    common = {"status": "ok", "controller": "C3", "online_confusion": np.eye(4).ravel().tolist(), "t_c": 2.0}
+    common |= {"detector_us": 100.0, "estimator_us": 30.0, "driving_s": 1.6, "error": None, **one}
+    trials = pd.DataFrame(
+        [
+            {"trial_id": tid, "t_adapt": ta, "adapted_before_contact": math.isfinite(ta), "adapt_lead_s": 2.0 - ta}
+            | common
+            for tid, ta in t_adapt.items()
+        ]
+    )
+    section = online_section(Run(path=tmp_path, trials=trials, summary={}, info={}), "B")
+
+    def cat(parts):
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
+    for key, parts in (("before_adaptation", before), ("after_adaptation", after), ("", pooled)):
+        lam, est = cat(parts)
+        rmse_key, r2_key = (f"rmse_{key}", f"r2_{key}") if key else ("rmse", "r2")
+        assert section[rmse_key] == pytest.approx(mean_squared_error(lam, est) ** 0.5, rel=1e-9)
+        assert section[r2_key] == pytest.approx(r2_score(lam, est), rel=1e-9)
+    n_after, n_before = len(cat(after)[0]), len(cat(before)[0])
+    assert section["after_adaptation_share"] == pytest.approx(n_after / (n_before + n_after))
+    assert section["adapted_trials"] == 2 and section["c3_trials_reaching_contact"] == 3
+    assert section["accuracy"] == 1.0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from phri_sim.data import load_run
 from phri_sim.learning.artifacts import load_model
@@ -38,6 +39,8 @@ def test_every_held_out_trial_is_scored_once_in_the_fold_of_its_own_condition(qu
 
 
 def test_quick_b_and_c_run_the_models_online(quick_runs):
+    from sklearn.metrics import accuracy_score, f1_score
+
     b, c = load_run(quick_runs["B"]), load_run(quick_runs["C"])
     assert set(b.trials.controller) == {"C1", "C2", "C3"}
     assert set(c.trials.controller) == {"C3"}
@@ -45,18 +48,27 @@ def test_quick_b_and_c_run_the_models_online(quick_runs):
     for run in (b, c):
         ok = run.ok_trials
         assert len(ok) >= len(run.trials) - 1
-        signals = run.signals(ok.trial_id.iloc[0])
-        assert {"phase_pred", "progress_est"} <= set(signals.columns)
-        assert set(np.unique(signals.phase_pred)) <= {0, 1, 2, 3}
+        signals = {t: run.signals(t, columns=["phase", "phase_pred", "progress_est"]) for t in ok.trial_id}
+        truth = np.concatenate([s.phase.to_numpy() for s in signals.values()])
+        pred = np.concatenate([s.phase_pred.to_numpy() for s in signals.values()])
+        assert set(np.unique(pred)) <= {0, 1, 2, 3} and len(np.unique(pred)) >= 3  # the detector reads subtasks
+        # The report's pooled figures are those of every step of the recorded signals (sklearn's, on them).
         section = run.summary["online"]
-        assert 0.0 <= section["accuracy"] <= 1.0
-        assert len(section["confusion"]) == 4
+        assert section["accuracy"] == pytest.approx(accuracy_score(truth, pred), rel=1e-12)
+        assert section["weighted_f1"] == pytest.approx(f1_score(truth, pred, average="weighted"), rel=1e-9)
+        assert np.asarray(section["confusion"]).sum() == len(truth)
+        # Under C3 the estimator runs while the detector says Driving, and only then.
+        for trial_id in ok.trial_id[ok.controller == "C3"]:
+            s = signals[trial_id]
+            has_estimate = np.isfinite(s.progress_est.to_numpy())
+            assert has_estimate.any(), trial_id
+            assert (s.phase_pred.to_numpy()[has_estimate] == 2).all(), trial_id
         assert "the learned models online" in (run.path / "report.md").read_text()
 
 
 def test_online_section_scores_the_estimator_before_and_after_the_adaptation(quick_runs):
     # The quick models rarely adapt before Contact, so the figures may be NaN here; their arithmetic is tested on
-    # a hand-made run in tests/test_online.py.
+    # a hand-made run (tests/test_online.py::test_the_report_scores_the_estimator_before_and_after_the_adaptation).
     section = load_run(quick_runs["B"]).summary["online"]
     for key in ("rmse_before_adaptation", "r2_before_adaptation", "rmse_after_adaptation", "after_adaptation_share"):
         assert key in section

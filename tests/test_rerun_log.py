@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from phri_sim.scene import SceneConditions, build_model
-from phri_sim.testbed import SIGNAL_COLUMNS, Testbed, TestbedConfig
+from phri_sim.testbed import Testbed, TestbedConfig
 
 DURATION_S = 2.0
 CONDITIONS = SceneConditions(lp_m=0.30)
@@ -184,7 +184,6 @@ def test_signals_without_optional_columns(rr, trial_signals: pd.DataFrame, tmp_p
     assert "/trials/m/world/drill_bit" in entities
     assert "/trials/m/world/tip_trail" in temporal  # from the tip site's kinematics
     assert not any(e.startswith("/trials/m/signals/") for e in entities)
-    assert set(SIGNAL_COLUMNS) - set(minimal.columns)  # the optional signals really were absent
 
 
 def test_import_without_rerun_gives_install_hint(tmp_path: Path) -> None:

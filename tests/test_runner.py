@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from phri_sim.data import SIGNAL_SCHEMA, TRIAL_COLUMNS, load_run, read_trial_summary
@@ -145,26 +144,26 @@ def test_forced_failure_is_recorded_and_the_run_completes(definition, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "args",
+    ("args", "message"),
     [
-        ["Z"],
-        ["A", "--workers", "0"],
-        ["A", "--bogus"],
-        ["A", "--resume", "--overwrite"],
-        ["A", "--seed", "x"],
-        ["A", "--address", "1.2.3.4:6379"],
-        ["quick", "--out", "somewhere"],
-        ["A", "--workers", "100000"],
-        ["A", "--rerun-trials", "2"],
-        ["A", "--rerun", "x.rrd", "--rerun-trials", "\u00b2"],
+        (["Z"], "unknown experiment 'Z'"),
+        (["A", "--workers", "0"], "--workers must be at least 1"),
+        (["A", "--bogus"], "unrecognized arguments: --bogus"),
+        (["A", "--resume", "--overwrite"], "exclude each other"),
+        (["A", "--seed", "x"], "--seed: invalid int value"),
+        (["A", "--address", "1.2.3.4:6379"], "--address needs --backend ray"),
+        (["quick", "--out", "somewhere"], "--out does not apply to quick"),
+        (["A", "--workers", "100000"], "--workers 100000: at most"),
+        (["A", "--rerun-trials", "2"], "--rerun-trials needs --rerun"),
+        (["A", "--rerun", "x.rrd", "--rerun-trials", "\u00b2"], "unknown trial ids"),
     ],
 )
-def test_usage_errors_one_line_exit_2(args):
+def test_usage_errors_one_line_exit_2(args, message):
     result = _run_cli(*args)
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("error:")
+    assert lines[0].startswith("error:") and message in lines[0], lines[0]
 
 
 def test_existing_run_is_not_overwritten(reference):
@@ -196,29 +195,30 @@ def test_ray_backend_gives_identical_files(definition, reference, tmp_path):
     assert _files(out) == _files(reference)
 
 
-def test_rerun_recording_from_the_cli(definition, tmp_path):
+def _recorded_trials(rrd: Path) -> set[str]:
+    import rerun.chunk as rc
+
+    paths = rc.RrdReader(rrd).store().schema().entity_paths()
+    return {p.split("/")[2] for p in paths if p.startswith("/trials/")}
+
+
+def test_rerun_recording_from_the_cli(definition, reference, tmp_path, capsys):
     out = tmp_path / "rr"
     rrd = tmp_path / "trials.rrd"
-    assert (
-        main(
-            [
-                str(definition),
-                "--out",
-                str(out),
-                "--workers",
-                "2",
-                "--no-progress",
-                "--rerun",
-                str(rrd),
-                "--rerun-trials",
-                "2",
-            ]
-        )
-        == 0
-    )
-    assert rrd.is_file()
-    assert rrd.stat().st_size > 10_000
-    pd.testing.assert_frame_equal(load_run(out).trials, pd.read_parquet(out / "trials.parquet"))
+    args = [str(definition), "--out", str(out), "--workers", "2", "--no-progress", "--rerun", str(rrd)]
+    assert main([*args, "--rerun-trials", "2"]) == 0
+    # The recording holds the first two completed trials, and recording changes nothing in the data (written by
+    # two workers here, by one for the reference).
+    first_two = set(load_run(out).ok_trials.trial_id[:2])
+    assert len(first_two) == 2 and _recorded_trials(rrd) == first_two
+    assert _files(out) == _files(reference)
+    # With the collection skipped, the recording asked for is written from the data already there.
+    again = tmp_path / "again.rrd"
+    capsys.readouterr()
+    assert main([*args[:-1], str(again), "--rerun-trials", "3", "--skip-existing"]) == 0
+    assert "skipped" in capsys.readouterr().out
+    assert _recorded_trials(again) == set(load_run(out).ok_trials.trial_id[:3])
+    assert _files(out) == _files(reference)
 
 
 def test_resume_refuses_a_run_made_with_another_spindle(tmp_path):
@@ -390,3 +390,19 @@ def test_options_that_would_be_ignored_are_refused(definition, extra, message, t
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_definition_named_a_runs_the_offline_stage_too(tmp_path, monkeypatch):
+    # experiments/A.toml given by its path, or a variant that keeps A's name, collects, cross-validates and trains
+    # the final models, as `A` does (with --overwrite, collecting alone would delete the old models and make none).
+    import phri_sim.run_experiment as cli
+
+    learned: list[Path] = []
+    monkeypatch.setattr(cli, "run_learning", lambda args, out, quick: learned.append(out))
+    for name, expected in (("A", 1), ("T", 0)):
+        path = tmp_path / f"{name}-tiny.toml"
+        path.write_text(TINY.format(reps=1).replace('name = "T"', f'name = "{name}"'))
+        out = tmp_path / f"out-{name}"
+        assert main([str(path), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+        assert learned == [out] * expected and len(load_run(out).trials) == 4
+        learned.clear()
