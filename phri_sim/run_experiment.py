@@ -413,11 +413,11 @@ def main(argv: list[str] | None = None) -> int:
             run_online(args, b, "B", True)
             run_online(args, c, "C", True)
             print(f"Reports: {', '.join(str(_default_out(n, True) / 'report.md') for n in 'ABC')}")
+        elif online:  # B, C or a variant of them: the learned models online
+            run_online(args, definitions[0], _folder(args.experiment), args.quick)
         elif definitions[0].name == "A":  # A, or a definition that keeps A's name: the offline stage as well
             out = run_collection(args, definitions[0], _folder(args.experiment), args.quick)
             run_learning(args, out, args.quick)
-        elif online:  # B, C or a variant of them: the learned models online
-            run_online(args, definitions[0], _folder(args.experiment), args.quick)
         else:
             run_collection(args, definitions[0], _folder(args.experiment), args.quick)
     except PhriSimError as exc:
