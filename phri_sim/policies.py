@@ -1,7 +1,8 @@
 """Damping policies: what decides the admittance damping b from what the system measures.
 
-A policy sees what the robot's controller sees (the latest signal row of the testbed, and the cues the system
-showed) and returns the damping to move to. It never holds the simulator.
+A policy gets the latest signal row of the testbed (what the robot's controller measures, and the simulator's ground
+truth beside it: :meth:`DampingPolicy.update` says which is which) and the cues the system showed, and returns the
+damping to move to. It never holds the simulator.
 
 * :class:`RuleBasedDetector`: Experiment A's ideal hard-coded subtask detector. Thresholds on the measured hand
   force detect Tool-Attachment (a grip) and, after the GO cue, Driving; Contact is detected the moment the bit
@@ -40,10 +41,10 @@ class DampingPolicy:
         """The damping target [Ns/m] after the step that produced ``row`` at time ``t``.
 
         ``row`` is the whole recorded step (``SIGNAL_COLUMNS``). A real controller has ``t``, ``b``, ``x..z``,
-        ``vx..vz``, ``vref_x..z``, ``fh_x..z``, ``fint_x..z`` and ``q1..q7`` (the two force sensors and the robot's
-        own state); the others (``fh_applied_*``, the force the virtual subject applied, ``fenv_*``, ``depth``,
-        ``contact``, ``q_workpiece``) are the simulator's ground truth, there for analysis and oracle baselines.
-        The learned controllers read ``vx..vz``, ``fh_x..z`` and ``fint_x..z`` only.
+        ``vx..vz``, ``vref_x..z`` and ``q1..q7`` (the robot's own state), ``fh_x..z`` (handle sensor), ``fenv_x..z``
+        (tool sensor) and their sum ``fint_x..z``; the others (``fh_applied_*``, the force the virtual subject
+        applied, ``depth``, ``contact``, ``q_workpiece``) are the simulator's ground truth, there for analysis and
+        oracle baselines. The learned controllers read ``vx..vz``, ``fh_x..z`` and ``fint_x..z`` only.
         """
         raise NotImplementedError
 

@@ -6,7 +6,8 @@
 * ``C``: the learned models online on the drilling board, C3 (24 trials).
 * ``quick``: the quick A -> B -> C chain (``--quick`` of each), ending with the report.
 * any other definition in ``experiments/`` (``C-spindle-go``: C with the drill switched on at GO), or the path of a
-  ``.toml`` definition: collected, and with the learned controllers run online as B and C are.
+  ``.toml`` definition: with the learned controllers run online as B and C are; named ``A`` (as ``experiments/A.toml``
+  by its path), collected, cross-validated and trained as A is; otherwise collected.
 
 Results go to ``--out`` (default ``runs/<experiment>``, or ``runs/<experiment>-quick`` with ``--quick``); see
 :mod:`phri_sim.data` for what is in it. Usage errors print one line and exit with code 2.

@@ -213,8 +213,8 @@ def test_a_trial_longer_than_the_buffers(models_dir):
 
 @pytest.fixture(scope="module")
 def sensitive_models_dir(tmp_path_factory):
-    """Untrained networks with their weights scaled by 4, so that their outputs change with the input (at the
-    initial scale the detector reads one class whatever it is fed)."""
+    """Untrained networks with their weights scaled by 4 and random biases, so that their outputs change with the
+    input (at the initial scale the detector reads one class whatever it is fed, and the biases are zero)."""
     folder = tmp_path_factory.mktemp("sensitive_models")
     torch.manual_seed(0)
     for name, task, window, kind, outputs, target in (
@@ -224,8 +224,11 @@ def sensitive_models_dir(tmp_path_factory):
         arch = architecture(kind, len(window.features), outputs, window.steps)
         network = build_network(arch)
         with torch.no_grad():
-            for parameter in network.parameters():
-                parameter.mul_(4.0)
+            for parameter_name, parameter in network.named_parameters():
+                if "bias" in parameter_name:
+                    parameter.uniform_(-0.5, 0.5)
+                else:
+                    parameter.mul_(4.0)
         norm = Normalizer(tuple([0.0] * len(window.features)), tuple([1.0] * len(window.features)))
         save_model(folder, name, network, task=task, target=target, window=window, normalizer=norm,
                    arch=arch, classes=list(SUBTASK_NAMES) if task == "subtask" else None)  # fmt: skip
@@ -265,8 +268,10 @@ def test_numba_and_torch_backends_agree(sensitive_models_dir):
     driving = np.isfinite(estimates[0])
     assert driving.sum() > 500 and np.ptp(estimates[0][driving]) > 1e-3  # estimates that vary, from step 550
     np.testing.assert_array_equal(driving, np.isfinite(estimates[1]))
-    # float32 kernels against torch, the rounding amplified by the scaled weights: 2e-5 at most here.
-    np.testing.assert_allclose(estimates[0][driving], estimates[1][driving], rtol=1e-4, atol=1e-4)
+    # float32 kernels against torch (different summation orders), to 1e-5 of the outputs' scale: the scaled weights
+    # make them large (up to about 270 here, the largest difference about 8e-5).
+    scale = np.abs(estimates[1][driving]).max()
+    np.testing.assert_allclose(estimates[0][driving], estimates[1][driving], rtol=0, atol=1e-5 * scale)
 
 
 def test_bad_online_config():
@@ -441,7 +446,7 @@ def test_the_report_scores_the_estimator_before_and_after_the_adaptation(tmp_pat
         n = 120
         t = np.arange(n) * 0.02
         phase = np.r_[np.ones(20, int), np.full(80, 2), np.full(20, 3)]
-        lam = np.where(phase == 2, np.clip((t - 0.4) / 1.6, 0, 1), np.nan)
+        lam = np.clip((t - 0.4) / 1.6, 0, 1)  # finite outside Driving too: only the true phase leaves it out
         est = lam + gen.normal(0, 0.08, n)
         est[gen.random(n) < 0.1] = np.nan  # steps without an estimate are not scored
         est[phase != 2] = gen.random((phase != 2).sum())  # nor are those outside true Driving

@@ -57,7 +57,7 @@ def test_quick_b_and_c_run_the_models_online(quick_runs):
         assert section["accuracy"] == pytest.approx(accuracy_score(truth, pred), rel=1e-12)
         assert section["weighted_f1"] == pytest.approx(f1_score(truth, pred, average="weighted"), rel=1e-9)
         assert np.asarray(section["confusion"]).sum() == len(truth)
-        # Under C3 the estimator runs while the detector says Driving, and only then.
+        # Under C3 the estimator has an output only while the detector says Driving.
         for trial_id in ok.trial_id[ok.controller == "C3"]:
             s = signals[trial_id]
             has_estimate = np.isfinite(s.progress_est.to_numpy())

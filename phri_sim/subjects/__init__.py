@@ -285,13 +285,14 @@ def subject(name: str) -> SubjectParams:
 
 @dataclass(frozen=True)
 class Population:
-    """The population model: each parameter independently normal (or log-normal), truncated to a range.
+    """The population model: each parameter independently normal (or log-normal), clipped to a range (a draw outside
+    lands on the bound; the small-target approach speed is capped at the large-target one).
 
     Attributes:
         mean: Population mean of each parameter.
         sd: Population standard deviation of each parameter (in log space for ``log`` parameters).
         log: Parameters drawn log-normally (positive, skewed: durations, stiffnesses, noise levels).
-        lo, hi: Truncation range of each parameter.
+        lo, hi: Clipping range of each parameter.
     """
 
     mean: dict[str, float]
