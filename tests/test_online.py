@@ -20,19 +20,33 @@ from phri_sim.online import OnlineConfig, OnlineModels, OnlinePolicy
 from phri_sim.testbed import SIGNAL_COLUMNS
 
 
-@pytest.fixture(scope="module")
-def models_dir(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("models")
+def _save_untrained_models(folder, sensitive: bool = False):
+    """An untrained LSTM detector and CNN estimator (seed 0) with identity normalization. ``sensitive``: weights
+    scaled by 4 and random biases, so that the outputs change with the input (at the initial scale the detector
+    reads one class whatever it is fed, and the biases are zero)."""
     torch.manual_seed(0)
     for name, task, window, kind, outputs, target in (
         ("detector", "subtask", DETECTOR_WINDOW, "lstm", 4, "phase"),
         ("estimator", "progress", ESTIMATOR_WINDOW, "cnn", 1, "lambda"),
     ):
         arch = architecture(kind, len(window.features), outputs, window.steps)
+        network = build_network(arch)
+        if sensitive:
+            with torch.no_grad():
+                for parameter_name, parameter in network.named_parameters():
+                    if "bias" in parameter_name:
+                        parameter.uniform_(-0.5, 0.5)
+                    else:
+                        parameter.mul_(4.0)
         norm = Normalizer(tuple([0.0] * len(window.features)), tuple([1.0] * len(window.features)))
-        save_model(folder, name, build_network(arch), task=task, target=target, window=window, normalizer=norm,
+        save_model(folder, name, network, task=task, target=target, window=window, normalizer=norm,
                    arch=arch, classes=list(SUBTASK_NAMES) if task == "subtask" else None)  # fmt: skip
     return folder
+
+
+@pytest.fixture(scope="module")
+def models_dir(tmp_path_factory):
+    return _save_untrained_models(tmp_path_factory.mktemp("models"))
 
 
 def _script(policy: OnlinePolicy, phases, estimates=None) -> None:
@@ -213,26 +227,7 @@ def test_a_trial_longer_than_the_buffers(models_dir):
 
 @pytest.fixture(scope="module")
 def sensitive_models_dir(tmp_path_factory):
-    """Untrained networks with their weights scaled by 4 and random biases, so that their outputs change with the
-    input (at the initial scale the detector reads one class whatever it is fed, and the biases are zero)."""
-    folder = tmp_path_factory.mktemp("sensitive_models")
-    torch.manual_seed(0)
-    for name, task, window, kind, outputs, target in (
-        ("detector", "subtask", DETECTOR_WINDOW, "lstm", 4, "phase"),
-        ("estimator", "progress", ESTIMATOR_WINDOW, "cnn", 1, "lambda"),
-    ):
-        arch = architecture(kind, len(window.features), outputs, window.steps)
-        network = build_network(arch)
-        with torch.no_grad():
-            for parameter_name, parameter in network.named_parameters():
-                if "bias" in parameter_name:
-                    parameter.uniform_(-0.5, 0.5)
-                else:
-                    parameter.mul_(4.0)
-        norm = Normalizer(tuple([0.0] * len(window.features)), tuple([1.0] * len(window.features)))
-        save_model(folder, name, network, task=task, target=target, window=window, normalizer=norm,
-                   arch=arch, classes=list(SUBTASK_NAMES) if task == "subtask" else None)  # fmt: skip
-    return folder
+    return _save_untrained_models(tmp_path_factory.mktemp("sensitive_models"), sensitive=True)
 
 
 def _noisy_run(policy: OnlinePolicy, steps: int) -> None:
