@@ -195,9 +195,16 @@ def run_collection(
     if args.skip_existing and (out / "trials.parquet").is_file():
         check_same_run(out, experiment, options, quick)  # skipping must not pass another run off as this one
         print(f"Experiment {name}: collection exists in {out}, skipped (--skip-existing)")
-        if args.rerun is not None:  # the recording asked for is written from the existing data
-            _write_rerun(args, out, experiment, folder, quick)
-        return out
+    else:
+        _collect_and_summarize(experiment, out, options, quick)
+    if args.rerun is not None:  # from the data just collected or, with the collection skipped, those already there
+        _write_rerun(args, out, experiment, folder, quick)
+    return out
+
+
+def _collect_and_summarize(experiment: ExperimentDef, out: Path, options: CollectionOptions, quick: bool) -> None:
+    """The collection stage: the trials, the collection section of ``summary.json`` and the line that reports it."""
+    name = experiment.name
     result = collect(experiment, out, options, quick=quick)
     summary = collection_summary(
         result.trials,
@@ -207,7 +214,7 @@ def run_collection(
         options.workers or default_workers(),
         result.skipped,
     )
-    update_summary(out, "collection", summary, {"experiment": name, "quick": quick, "seed": args.seed})
+    update_summary(out, "collection", summary, {"experiment": name, "quick": quick, "seed": options.seed})
     t = summary["trials"]
     if summary["timing"]["trials_run"] == 0:
         timing = "all kept from the interrupted run, none simulated"
@@ -217,9 +224,6 @@ def run_collection(
         f"Experiment {name}: {t['ok']} of {t['total']} trials completed, {t['failed']} failed; {timing}; "
         f"dataset in {out}"
     )
-    if args.rerun is not None:
-        _write_rerun(args, out, experiment, folder, quick)
-    return out
 
 
 def run_learning(args, out: Path, quick: bool) -> None:
