@@ -11,15 +11,25 @@ import pandas as pd
 from phri_sim.data import Run
 from phri_sim.drilling import SPINDLE_SWITCH_ON
 from phri_sim.errors import ConfigError
-from phri_sim.metrics import SUBTASK_NAMES, r2, rmse, weighted_f1_from_confusion
+from phri_sim.metrics import (
+    SUBTASK_NAMES,
+    maximum_threshold,
+    mistiming,
+    r2,
+    rmse,
+    subtask_metrics,
+    weighted_f1_from_confusion,
+)
 from phri_sim.stats import long_to_wide, median_iqr, pairwise_wilcoxon
 
 __all__ = [
     "PAPER",
+    "TIMING_METRICS",
     "adaptation_counts",
     "online_section",
     "pair_units",
     "split_progress_pairs",
+    "timing_metrics",
     "total_confusion",
     "trial_progress_pairs",
 ]
@@ -54,7 +64,17 @@ ONLINE_METRICS = {
 }
 """The online models' metrics per trial, compared between controllers as the paper's Fig. resultsExpB does."""
 
-COMPARED_METRICS = {**METRICS, **ONLINE_METRICS}
+TIMING_METRICS = {
+    "online_concurrency": "subtask concurrency (accuracy within 0.5 s of a true transition), per trial",
+    "online_fluctuation_hz": "subtask fluctuation [Hz] (changes of the detected subtask outside those intervals)",
+    "estimator_max_threshold": "estimator maximum threshold (highest estimate in Driving, capped at 1)",
+    "estimator_mistiming": "estimator mistiming (lambda left between the maximum threshold and Contact)",
+}
+"""The rest of section II.F's metrics, online: computed by the report from each trial's signals (at every 2 ms
+step, on the detected subtask the controller received and on the true-Driving steps with an estimate), so that
+runs made before they were added are scored too."""
+
+COMPARED_METRICS = {**METRICS, **ONLINE_METRICS, **TIMING_METRICS}
 """Every per-trial metric of the controllers' table and paired tests."""
 
 
@@ -69,11 +89,33 @@ def total_confusion(trials: pd.DataFrame) -> np.ndarray:
 
 def _scored_steps(run: Run, trial_id: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Times, true trajectory progress and online estimates of a trial's true-Driving steps with an estimate."""
-    s = run.signals(trial_id, columns=["t", "phase", "lam", "progress_est"])
+    return _selected(run.signals(trial_id, columns=["t", "phase", "lam", "progress_est"]))
+
+
+def _selected(s: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     est = s.progress_est.to_numpy(dtype=float)
     lam = s.lam.to_numpy(dtype=float)
     sel = (s.phase.to_numpy() == 2) & np.isfinite(est) & np.isfinite(lam)
     return s.t.to_numpy(dtype=float)[sel], lam[sel], est[sel]
+
+
+def timing_metrics(run: Run, trial_id: str) -> dict[str, float]:
+    """The :data:`TIMING_METRICS` of one online trial, from its signals.
+
+    Concurrency and fluctuation are those of :func:`phri_sim.metrics.subtask_metrics` on the detected subtask at
+    every step (``phase_pred``: the voting buffer's output as the controller received it); the maximum threshold
+    and the mistiming those of :func:`phri_sim.metrics.maximum_threshold` and :func:`phri_sim.metrics.mistiming`
+    on the true-Driving steps with an estimate (NaN when there are none).
+    """
+    s = run.signals(trial_id, columns=["t", "phase", "phase_pred", "lam", "progress_est"])
+    detection = subtask_metrics(s.t.to_numpy(dtype=float), s.phase.to_numpy(), s.phase_pred.to_numpy())
+    _, lam, est = _selected(s)
+    return {
+        "online_concurrency": detection.concurrency,
+        "online_fluctuation_hz": detection.fluctuation_hz,
+        "estimator_max_threshold": maximum_threshold(est) if len(est) else math.nan,
+        "estimator_mistiming": mistiming(lam, est) if len(est) else math.nan,
+    }
 
 
 def _split(
@@ -151,6 +193,8 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     if ok.empty:
         md.append("No trial completed.")
         return {"markdown": "\n".join(md), **data}
+    timing = pd.DataFrame([timing_metrics(run, trial_id) for trial_id in ok.trial_id], index=ok.index)
+    ok[list(TIMING_METRICS)] = timing[list(TIMING_METRICS)]
     confusion = total_confusion(ok)
     accuracy = float(np.trace(confusion) / confusion.sum())
     f1 = weighted_f1_from_confusion(confusion)
@@ -318,6 +362,15 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
                 f"| {r.metric} | {r.a} vs {r.b} | {r.n} ({r.n_nonzero}) | {r.p_value:.2g} | {r.p_bonferroni:.2g} | "
                 f"{'yes' if r.significant else 'no'} |"
             )
+        # The paper (section VI.B) found no significant difference in subtask detection between the controllers.
+        accuracy_tests = tests[tests.metric == "online_accuracy"]
+        differs = [f"{r.a} vs {r.b}" for r in accuracy_tests.itertuples() if r.significant]
+        data["accuracy_differs_between"] = differs
+        md += [
+            "",
+            "Subtask accuracy per trial between the controllers (the paper found no significant difference): "
+            + (f"significantly different for {', '.join(differs)}." if differs else "no pair differs significantly."),
+        ]
         reductions = {}
         for key, metric, better, worse in (
             ("effort_reduction_c3_vs_c1", "effort_j", "C3", "C1"),

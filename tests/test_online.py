@@ -365,6 +365,40 @@ def test_estimator_scores_split_at_the_adaptation(tmp_path):
     np.testing.assert_allclose(rmse_b, mean_squared_error(lam, est) ** 0.5)
 
 
+def test_timing_metrics_of_an_online_trial(tmp_path):
+    """Concurrency, fluctuation, maximum threshold and mistiming of one hand-made online trial, by hand."""
+    import pandas as pd
+
+    from phri_sim.data import Run
+    from phri_sim.online_report import timing_metrics
+
+    nan = np.nan
+    # 30 steps of 0.1 s: Idle on 0-9, Driving on 10-19, Contact on 20-29; transitions at 1.0 and 2.0 s, so the
+    # +-0.5 s intervals hold steps 5-25 and steps 0-4 and 26-29 lie outside.
+    phase = [0] * 10 + [2] * 10 + [3] * 10
+    # Outside: two changes (steps 1->2->3) over 0.4 + 0.3 s of outside pairs. Inside: steps 10-12 (detected
+    # late) and 20-21 (Driving read on) are wrong, 16 of 21 right.
+    pred = [0, 0, 1, 0, 0] + [0] * 5 + [0, 0, 0] + [2] * 7 + [2, 2] + [3] * 8
+    lam = [nan] * 10 + [0.1 * k for k in range(10)] + [1.0] * 10
+    # An estimate only where the detector says Driving; those on true Contact (0.95, 0.99) are not scored.
+    est = [nan] * 13 + [0.3, 0.35, 0.5, 0.8, 0.7, 0.8, 0.75] + [0.95, 0.99] + [nan] * 8
+    signals = pd.DataFrame(
+        {"t": np.arange(30) * 0.1, "phase": phase, "phase_pred": pred, "lam": lam, "progress_est": est}
+    )
+    (tmp_path / "signals").mkdir()
+    signals.to_parquet(tmp_path / "signals" / "x.parquet")
+    run = Run(path=tmp_path, trials=pd.DataFrame({"trial_id": ["x"]}), summary={}, info={})
+    m = timing_metrics(run, "x")
+    assert m["online_concurrency"] == pytest.approx(16 / 21)
+    assert m["online_fluctuation_hz"] == pytest.approx(2 / 0.7)
+    assert m["estimator_max_threshold"] == pytest.approx(0.8)  # first reached at step 16, lambda 0.6
+    assert m["estimator_mistiming"] == pytest.approx(0.4)
+    # A trial whose Driving the detector never read has no estimator figures.
+    signals.assign(progress_est=nan).to_parquet(tmp_path / "signals" / "x.parquet")
+    m = timing_metrics(run, "x")
+    assert np.isnan(m["estimator_max_threshold"]) and np.isnan(m["estimator_mistiming"])
+
+
 def test_paired_tests_pair_trials_of_the_same_condition():
     """Two L_p values with the same subject, corner and repetition are two units, not one (which long_to_wide
     refuses)."""
@@ -445,9 +479,8 @@ def test_the_report_scores_the_estimator_before_and_after_the_adaptation(tmp_pat
         est = lam + gen.normal(0, 0.08, n)
         est[gen.random(n) < 0.1] = np.nan  # steps without an estimate are not scored
         est[phase != 2] = gen.random((phase != 2).sum())  # nor are those outside true Driving
-        pd.DataFrame({"t": t, "phase": phase, "lam": lam, "progress_est": est}).to_parquet(
-            tmp_path / "signals" / f"{trial_id}.parquet"
-        )
+        signals = {"t": t, "phase": phase, "phase_pred": phase, "lam": lam, "progress_est": est}
+        pd.DataFrame(signals).to_parquet(tmp_path / "signals" / f"{trial_id}.parquet")
         scored = (phase == 2) & np.isfinite(est)
         pooled.append((lam[scored], est[scored]))
         if math.isfinite(t_adapt[trial_id]):

@@ -77,6 +77,13 @@ def test_online_section_scores_the_estimator_before_and_after_the_adaptation(qui
     assert {"online_accuracy", "online_weighted_f1", "estimator_rmse", "estimator_r2", "effort_j"} <= {
         t["metric"] for t in section["tests"]
     }
+    # ... and so are concurrency, fluctuation, maximum threshold and mistiming, from each trial's signals.
+    from phri_sim.online_report import TIMING_METRICS
+
+    assert set(TIMING_METRICS) <= {t["metric"] for t in section["tests"]}
+    assert set(TIMING_METRICS) <= set(section["task_metrics"])
+    assert "subtask concurrency" in (quick_runs["B"] / "report.md").read_text()
+    assert "the paper found no significant difference" in (quick_runs["B"] / "report.md").read_text()
 
 
 def test_drilling_report_says_when_the_drill_runs(quick_runs):
