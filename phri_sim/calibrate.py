@@ -17,7 +17,7 @@ from phri_sim._cli import OneLineParser, names_list
 from phri_sim.driving_stats import calibration_table, driving_trial_stats, format_calibration
 from phri_sim.errors import PhriSimError
 from phri_sim.experiments import load_experiment
-from phri_sim.parallel import default_workers, imap_unordered
+from phri_sim.parallel import MAX_WORKERS_PER_CORE, default_workers, imap_unordered
 from phri_sim.subjects import load_subjects
 from phri_sim.trial import run_trial
 
@@ -89,6 +89,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not 1 <= args.reps <= 100 or (args.workers is not None and args.workers < 1):
         parser.error("--reps must be in [1, 100] and --workers at least 1")
+    cap = MAX_WORKERS_PER_CORE * default_workers()
+    if args.workers is not None and args.workers > cap:
+        parser.error(f"--workers {args.workers}: at most {cap} on this machine ({default_workers()} cores)")
     # "--subjects ," or "" must not be read as a subject named "" (nor fall back to all subjects)
     subjects = None if args.subjects is None else names_list(parser, "--subjects", args.subjects, "S1,S2")
     try:

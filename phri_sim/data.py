@@ -143,7 +143,13 @@ def read_trial_summary(path: str | Path) -> dict:
         raise DatasetError(f"{path}: not a readable Parquet file ({exc})") from exc
     if _SUMMARY_KEY not in meta:
         raise DatasetError(f"{path}: no phri_sim summary in its metadata")
-    return json.loads(meta[_SUMMARY_KEY])
+    try:
+        summary = json.loads(meta[_SUMMARY_KEY])
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"{path}: its stored summary is not valid JSON ({exc})") from None
+    if not isinstance(summary, dict):
+        raise DatasetError(f"{path}: its stored summary is a {type(summary).__name__}, not a table")
+    return summary
 
 
 def read_signals(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
@@ -204,7 +210,12 @@ class Run:
         path = self.path / "cv_results.parquet"
         if not path.is_file():
             raise DatasetError(f"{self.path} has no cv_results.parquet; run `python -m phri_sim.run_experiment A`")
-        return pd.read_parquet(path)
+        try:
+            return pd.read_parquet(path)
+        except (OSError, pa.ArrowInvalid) as exc:
+            raise DatasetError(
+                f"{path}: not a readable Parquet file ({exc}); `run_experiment A --overwrite` makes it again"
+            ) from None
 
     @property
     def models_dir(self) -> Path:

@@ -29,6 +29,7 @@ __all__ = [
     "CORNERS",
     "IOD_RANGE_BITS",
     "LP_RANGE_CM",
+    "NAME_MAX_CHARS",
     "SQUARE_MAX_CM",
     "WORKPIECES",
     "ExperimentDef",
@@ -72,6 +73,10 @@ _KEYS = {
     "spindle",
 }
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+
+NAME_MAX_CHARS = 64
+"""The longest experiment name: it starts every trial id, which names a signals file (file names stop at 255
+bytes)."""
 _QUICK_KEYS = {"lp_cm", "corners", "iod", "repetitions", "subjects", "controllers"}
 
 
@@ -216,6 +221,11 @@ class ExperimentDef:
                 f"{where}: name must be letters, digits, '_', '-' or '.', and start with a letter, digit or '_' "
                 "(it starts every trial id)"
             )
+        if len(self.name) > NAME_MAX_CHARS:
+            raise ConfigError(
+                f"experiment {self.name[:20]!r}...: name has {len(self.name)} characters, at most {NAME_MAX_CHARS} "
+                "(it starts every trial id, a file name)"
+            )
         if self.workpiece not in WORKPIECES:
             raise ConfigError(f"{where}: workpiece must be 'spring' or 'drill', not {self.workpiece!r}")
         if self.workpiece != "drill" and self.spindle != SpindleConfig():
@@ -253,6 +263,14 @@ class ExperimentDef:
             values = getattr(self, key)
             if len(set(values)) != len(values):
                 raise ConfigError(f"{where}: {key} lists a value twice (two trials would share one id)")
+        # The ids print L_p and IoD with "%g": values that differ only past its sixth digit would share a file.
+        for key in ("lp_cm", "iod"):
+            printed = [f"{v:g}" for v in getattr(self, key)]
+            if len(set(printed)) != len(printed):
+                raise ConfigError(
+                    f"{where}: {key} holds values that print alike in the trial ids ({', '.join(printed)}); "
+                    "make them differ in their first six digits"
+                )
 
     def quick(self) -> ExperimentDef:
         """The small representative subset run by ``--quick``."""
@@ -329,6 +347,8 @@ def load_experiment(name_or_path: str | Path) -> ExperimentDef:
     missing = _KEYS - {"quick", "description", "spindle"} - set(doc)
     if missing:
         raise ConfigError(f"{path}: missing keys: {', '.join(sorted(missing))}")
+    if not isinstance(doc.get("description", ""), str):
+        raise ConfigError(f"{path}: description must be a string, not {doc['description']!r}")
     quick = doc.get("quick", {})
     if not isinstance(quick, dict) or set(quick) - _QUICK_KEYS:
         raise ConfigError(f"{path}: [quick] may only override {sorted(_QUICK_KEYS)}")

@@ -6,10 +6,11 @@ Usage::
 
 Each run defaults to its quick run (``runs/A-quick`` and so on, relative to the current folder), and ``--out`` to
 ``runs/figures``: the committed ``docs/figures`` are written only when asked for (a bare call after ``make run``
-overwrote them with figures of the quick runs). A run that is missing is skipped with a note, and so is a figure
-whose data the run lacks (the cross-validation figures need ``cv_results.parquet``); the command fails (exit 1) when
-it writes nothing, or when a study figure asked for (``--b-rates``, ``--b-latencies``, ``--c-variant``) is not
-written. The figures are those of the notebooks (:mod:`phri_sim.plotting` draws them):
+overwrote them with figures of the quick runs). A run that is missing, unreadable or without a completed trial is
+skipped with a note, and so is a figure whose data the run lacks (the cross-validation figures need
+``cv_results.parquet``); the command fails (exit 1) when it writes nothing, or when a run named on the command line
+(``--a``, ``--b``, ``--c``, ``--b-rates``, ``--b-latencies``, ``--c-variant``) gives none of its figures. The
+figures are those of the notebooks (:mod:`phri_sim.plotting` draws them):
 
 ==================================  ===================================================================
 ``A_subtasks.png``                  share of the data and duration per subtask
@@ -95,6 +96,9 @@ def _load(path: Path | None, name: str, note: Callable[[str], None]) -> Run | No
     found = run.info.get("experiment") or "/".join(sorted(set(run.trials.experiment.astype(str))))
     if found != expected:
         note(f"skipping Experiment {name}: {path} holds a run of Experiment {found or 'nothing'}, not {expected}")
+        return None
+    if run.ok_trials.empty:  # its figures would be empty panels
+        note(f"skipping Experiment {name}: {path} has no completed trial")
         return None
     return run
 
@@ -226,9 +230,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = OneLineParser(
         prog="python -m phri_sim.figures", description="Regenerate the README's main figures as PNG files."
     )
-    p.add_argument("--a", type=Path, default=Path("runs/A-quick"), help="Experiment A run (default runs/A-quick)")
-    p.add_argument("--b", type=Path, default=Path("runs/B-quick"), help="Experiment B run (default runs/B-quick)")
-    p.add_argument("--c", type=Path, default=Path("runs/C-quick"), help="Experiment C run (default runs/C-quick)")
+    p.add_argument("--a", type=Path, default=None, help="Experiment A run (default runs/A-quick)")
+    p.add_argument("--b", type=Path, default=None, help="Experiment B run (default runs/B-quick)")
+    p.add_argument("--c", type=Path, default=None, help="Experiment C run (default runs/C-quick)")
     p.add_argument(
         "--out",
         type=Path,
@@ -254,6 +258,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--c-variant", type=Path, default=None, metavar="DIR", help="a run of a variant of C")
     args = p.parse_args(argv)
+    # A run named on the command line must give its figures; a default one that is not there is skipped.
+    given = {name: getattr(args, name.lower()) is not None for name in "ABC"}
+    for name in "ABC":
+        if not given[name]:
+            setattr(args, name.lower(), Path(f"runs/{name}-quick"))
     if not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:  # a huge one renders gigapixel images (MemoryError)
         p.error(f"--dpi must be in [{DPI_RANGE[0]}, {DPI_RANGE[1]}], not {args.dpi}")
     blocking = file_in_the_way(args.out)
@@ -281,7 +290,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     print(f"{len(written)} figures in {args.out}")
     asked = {"B_update_rates": args.b_rates, "B_latencies": args.b_latencies, "C_spindle_variants": args.c_variant}
-    missing = [name for name, given in asked.items() if given and args.out / f"{name}.png" not in written]
+    missing = [name for name, wanted in asked.items() if wanted and args.out / f"{name}.png" not in written]
+    # A run named with --a, --b or --c must give at least one of its figures (C: the one beside B).
+    for name in "ABC":
+        own = [f for f in FIGURE_NAMES if f.startswith(f"{name}_")]
+        if given[name] and not any(args.out / f"{f}.png" in written for f in own):
+            missing.append(f"every figure of --{name.lower()} {getattr(args, name.lower())}")
     if missing:
         print(f"not written, though asked for: {', '.join(missing)} (see the lines above)", file=sys.stderr)
         return 1

@@ -18,11 +18,14 @@ from tqdm import tqdm
 
 from phri_sim.errors import ConfigError, MissingDependencyError
 
-__all__ = ["BACKENDS", "check_backend", "default_workers", "imap_unordered"]
+__all__ = ["BACKENDS", "MAX_WORKERS_PER_CORE", "check_backend", "default_workers", "imap_unordered"]
 
 T = TypeVar("T")
 R = TypeVar("R")
 BACKENDS = ("local", "ray")
+
+MAX_WORKERS_PER_CORE = 4
+"""The cap on local worker processes per core (each holds a simulation and, for A, a training set)."""
 
 
 def check_backend(backend: str, address: str | None = None, timeout_s: float = 5.0) -> None:

@@ -25,7 +25,7 @@ from pathlib import Path
 from phri_sim._cli import OneLineParser, names_list
 from phri_sim.errors import ConfigError, PhriSimError
 from phri_sim.experiments import ExperimentDef, load_experiment
-from phri_sim.parallel import BACKENDS, default_workers
+from phri_sim.parallel import BACKENDS, MAX_WORKERS_PER_CORE, default_workers
 from phri_sim.paths import experiments_dir, file_in_the_way
 from phri_sim.report import collection_summary, update_summary
 from phri_sim.runner import CollectionOptions, check_same_run, collect
@@ -87,10 +87,6 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
-
-
-_MAX_WORKERS_PER_CORE = 4
-"""The local backend's cap on ``--workers`` per core (each worker holds a simulation and, for A, a training set)."""
 
 
 def _default_out(experiment: str, quick: bool) -> Path:
@@ -224,6 +220,12 @@ def _collect_and_summarize(experiment: ExperimentDef, out: Path, options: Collec
         f"Experiment {name}: {t['ok']} of {t['total']} trials completed, {t['failed']} failed; {timing}; "
         f"dataset in {out}"
     )
+    if t["ok"] == 0 and t["total"] > 0:  # a run with nothing to learn from or report on is not a success
+        reasons = result.trials.error.fillna("").astype(str).value_counts()
+        raise PhriSimError(
+            f"no trial of {name} completed (most often: {reasons.index[0][:120]!r}, {reasons.iloc[0]} trials); the "
+            f"failed trials are recorded in {out / 'trials.parquet'}"
+        )
 
 
 def run_learning(args, out: Path, quick: bool) -> None:
@@ -239,6 +241,11 @@ def run_learning(args, out: Path, quick: bool) -> None:
     cv_path, models = out / "cv_results.parquet", out / "models"
     have_cv = cv_path.is_file()
     have_models = (models / "detector.json").is_file() and (models / "estimator.json").is_file()
+    # --skip-existing skips what exists and can be used: a damaged file is made again, and says so.
+    if args.skip_existing and have_cv:
+        have_cv = _usable(cv_path, _read_cv_results, "cross-validation results", "computing them again")
+    if args.skip_existing and have_models:
+        have_models = _usable(models, _load_models, "models", "training them again")
     if args.skip_existing and have_cv and have_models:
         print(f"Experiment A: cross-validation and models exist in {out}, skipped (--skip-existing)")
         return
@@ -275,6 +282,32 @@ def run_learning(args, out: Path, quick: bool) -> None:
         f"Experiment A: cross-validation in {cv_s:.0f} s ({len(results)} metric rows), final models in "
         f"{final_s:.0f} s ({models}); {met} of {len(section['targets'])} targets met; see {out / 'report.md'}"
     )
+
+
+def _read_cv_results(path: Path) -> None:
+    import pandas as pd
+    import pyarrow as pa
+
+    try:
+        pd.read_parquet(path)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise PhriSimError(f"not a readable Parquet file ({exc})") from None
+
+
+def _load_models(models: Path) -> None:
+    from phri_sim.online import OnlineModels
+
+    OnlineModels.load(models)
+
+
+def _usable(path: Path, check, what: str, then: str) -> bool:
+    """Whether ``check(path)`` passes; if not, a line that says why and what happens ``then``."""
+    try:
+        check(path)
+    except PhriSimError as exc:
+        print(f"Experiment A: the {what} in {path} cannot be used ({exc}); {then} (--skip-existing)")
+        return False
+    return True
 
 
 _MODEL_NAMES = ("detector", "estimator")
@@ -341,6 +374,11 @@ def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Pat
     out = args.out if args.out is not None else _default_out(folder, quick)
     _check_online_settings(args, out, experiment, quick, models, settings)
     loaded = OnlineModels.load(models)  # fail early, with the reason and the command that makes them
+    if args.overwrite and Path(models).resolve().is_relative_to(Path(out).resolve()):
+        raise PhriSimError(
+            f"--models {models} lies inside --out {out}, which --overwrite empties (its models/ included): "
+            "choose another --out, or copy the models elsewhere first"
+        )
     config = OnlineConfig(update_every_steps=args.update_every, latency_steps=args.latency_steps)
     factory = OnlinePolicyFactory(str(models), config)
     out = run_collection(args, experiment, folder, quick, policy_factory=factory, online=settings)
@@ -368,7 +406,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.workers is not None and args.workers < 1:
         _parser().error("--workers must be at least 1")
-    cap = _MAX_WORKERS_PER_CORE * default_workers()
+    cap = MAX_WORKERS_PER_CORE * default_workers()
     if args.backend == "local" and args.workers is not None and args.workers > cap:
         _parser().error(f"--workers {args.workers}: at most {cap} on this machine ({default_workers()} cores)")
     if args.rerun_trials is not None and args.rerun is None:
@@ -376,6 +414,10 @@ def main(argv: list[str] | None = None) -> int:
     args.rerun_trials = args.rerun_trials if args.rerun_trials is not None else "3"
     if args.resume and args.overwrite:
         _parser().error("--resume and --overwrite exclude each other")
+    if args.skip_existing and args.overwrite:
+        _parser().error("--skip-existing and --overwrite exclude each other")
+    if args.seed < 0:
+        _parser().error(f"--seed must be at least 0, not {args.seed}")
     if args.address and args.backend != "ray":
         _parser().error("--address needs --backend ray")
     if not (1 <= args.update_every <= 500) or not (0 <= args.latency_steps <= 500):
@@ -413,6 +455,8 @@ def main(argv: list[str] | None = None) -> int:
         # Each definition is read once, here; the stages get the parsed (and, for quick, reduced) experiment.
         if args.experiment == "quick":
             a, b, c = definitions
+            if args.models is not None:  # B and C deploy these instead of A's: checked before A runs
+                _load_models(Path(args.models))
             out = run_collection(args, a, "A", True)
             run_learning(args, out, True)
             run_online(args, b, "B", True)

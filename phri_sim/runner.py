@@ -187,6 +187,8 @@ def _check_folder(out: Path) -> None:
 
 def _previous_run(run_json: Path) -> dict:
     """The ``run.json`` of the run already in a folder."""
+    if run_json.exists() and not run_json.is_file():
+        raise DatasetError(f"{run_json} is not a file; --overwrite starts the run over")
     if not run_json.is_file():
         raise DatasetError(f"{run_json} is missing; --overwrite starts the run over")
     try:
@@ -229,24 +231,46 @@ def check_same_run(out: Path, experiment: ExperimentDef, options: CollectionOpti
     _refuse_another_run(out, info, "use the same options as that run")
 
 
-def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
+_RUN_FILES = ("signals", "trials.parquet", "summary.json", "report.md", "cv_results.parquet", "models", "run.json")
+"""What a run folder holds: any of them (and its run.json may be lost) means the folder holds a run."""
+
+
+def _holds_run(out: Path) -> bool:
+    return any((out / name).exists() for name in _RUN_FILES if name != "signals") or any(
+        (out / "signals").glob("*.parquet")
+    )
+
+
+def _check_scenes(specs: list[TrialSpec]) -> None:
+    """Build every scene the trials need once (a broken scene file must fail before ``--overwrite`` deletes)."""
+    from phri_sim.scene import build_model
+
+    for scene in {spec.workpiece: spec.scene() for spec in specs}.values():
+        build_model(scene)
+
+
+def _check_out(out: Path, info: dict, options: CollectionOptions) -> None:
+    """Refuse an output folder the options cannot use: a file, or a run that is neither resumed nor overwritten."""
     _check_folder(out)
-    run_json = out / "run.json"
-    if run_json.exists():
-        if options.overwrite:
-            # Everything derived from the old data goes too: stale cross-validation results or models beside new
-            # trials would be read as this run's.
-            stale = ("signals", "trials.parquet", "summary.json", "report.md", "cv_results.parquet", "models")
-            for name in (*stale, "run.json"):
-                target = out / name
-                if target.is_dir():
-                    shutil.rmtree(target)
-                else:
-                    target.unlink(missing_ok=True)
-        elif options.resume:
+    if _holds_run(out) and not options.overwrite:
+        if options.resume:
             _refuse_another_run(out, info, "resume it with the same options")
         else:
             raise DatasetError(f"{out} already holds a run: pass --resume to finish it, or --overwrite to start over")
+
+
+def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
+    """The run folder, ready for the trials (``--overwrite``: emptied first); checked by :func:`_check_out`."""
+    run_json = out / "run.json"
+    if options.overwrite and _holds_run(out):
+        # Everything derived from the old data goes too: stale cross-validation results or models beside new
+        # trials would be read as this run's.
+        for name in _RUN_FILES:
+            target = out / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            else:
+                target.unlink(missing_ok=True)
     try:
         (out / "signals").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -273,7 +297,12 @@ def collect(
     if missing:
         raise PhriSimError(f"experiment {experiment.name} names unknown subjects: {', '.join(missing)}")
     info = _run_info(experiment, specs, options, quick)
-    check_backend(options.backend, options.address)  # a backend that cannot run must not cost the old run
+    # Nothing that can fail for a reason of its own may run after the old run is deleted: the folder, the backend,
+    # the scene files and the loop's kernels are checked first.
+    _check_out(out, info, options)
+    check_backend(options.backend, options.address)
+    _check_scenes(specs)
+    warm_up()
     _prepare(out, info, options)
     signals_dir = out / "signals"
     done: dict[str, dict] = {}
@@ -291,7 +320,6 @@ def collect(
     jobs = [(s, subjects[s.subject], signals_dir, options.safety, options.policy_factory) for s in todo]
     start = time.perf_counter()
     trial_wall = 0.0
-    warm_up()
     for i, (summary, wall) in imap_unordered(
         _collect_trial,
         jobs,

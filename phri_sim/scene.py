@@ -78,9 +78,28 @@ class SceneConditions:
 
 
 @functools.lru_cache(maxsize=4)
+def _one_line(exc: Exception) -> str:
+    """MuJoCo's message of ``exc`` on one line (its parse and compile errors span several)."""
+    return " ".join(str(exc).strip("'\" ").split())
+
+
 def home_tip_position(workpiece: Workpiece = "spring") -> np.ndarray:
-    """World position [m] of the ``tip`` site in the ``home`` keyframe (read from the model, not assumed)."""
-    model = mujoco.MjModel.from_xml_path(str(scene_path(workpiece)))
+    """World position [m] of the ``tip`` site in the ``home`` keyframe (read from the model, not assumed).
+
+    Raises:
+        ModelFileError: The scene file cannot be read or compiled, or lacks the ``home`` keyframe or the ``tip``
+            site.
+    """
+    path = scene_path(workpiece)
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as exc:  # MuJoCo reports parse and compile errors as ValueError
+        raise ModelFileError(f"cannot load {path}: {_one_line(exc)}") from None
+    for kind, name in (("key", "home"), ("site", "tip")):
+        try:
+            getattr(model, kind)(name)
+        except KeyError:
+            raise ModelFileError(f"{path} has no {'keyframe' if kind == 'key' else kind} named {name!r}") from None
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     mujoco.mj_kinematics(model, data)
@@ -94,7 +113,7 @@ def _base_spec(workpiece: Workpiece) -> mujoco.MjSpec:
     try:
         return mujoco.MjSpec.from_file(str(scene_path(workpiece)))
     except ValueError as exc:  # MuJoCo reports parse errors as ValueError
-        raise ModelFileError(f"cannot load {scene_path(workpiece)}: {exc}") from exc
+        raise ModelFileError(f"cannot load {scene_path(workpiece)}: {_one_line(exc)}") from None
 
 
 def build_model(conditions: SceneConditions) -> mujoco.MjModel:
@@ -117,4 +136,4 @@ def build_model(conditions: SceneConditions) -> mujoco.MjModel:
     try:
         return spec.compile()
     except ValueError as exc:
-        raise ModelFileError(f"cannot compile {scene_path(conditions.workpiece)}: {exc}") from exc
+        raise ModelFileError(f"cannot compile {scene_path(conditions.workpiece)}: {_one_line(exc)}") from None

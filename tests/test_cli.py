@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tomllib
@@ -168,6 +169,10 @@ def test_calibrate_refuses_an_empty_or_repeated_subject_list(names, expected, no
     assert expected in _usage_error(capsys, calibrate.main, ["--subjects", names, "--no-progress"])
 
 
+def test_calibrate_caps_its_workers_as_run_experiment_does(no_calibration, capsys):
+    assert "--workers 100000: at most" in _usage_error(capsys, calibrate.main, ["--workers", "100000"])
+
+
 # --------------------------------------------------------------------------------------------------------------------
 # figures
 
@@ -194,9 +199,13 @@ def _run(path, online: bool = True, signals: str = "good", experiment: str = "C"
 
 
 def _figures(tmp_path, *argv):
-    missing = tmp_path / "nothing"
-    out = tmp_path / "out"
-    return figures.main(["--a", str(missing), "--b", str(missing), "--c", str(missing), *argv, "--out", str(out)])
+    """``figures`` run from ``tmp_path``, where the default runs (``runs/A-quick``...) are not."""
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        return figures.main([*argv, "--out", str(tmp_path / "out")])
+    finally:
+        os.chdir(cwd)
 
 
 @pytest.mark.parametrize("dpi", ["5", "29", "601", "100000"])
@@ -271,3 +280,16 @@ def test_figures_keeps_an_existing_out_folder_when_it_writes_nothing(tmp_path, c
     assert _figures(tmp_path) == 1
     assert "no figure written" in capsys.readouterr().err
     assert out.is_dir()
+
+
+def test_figures_fails_on_a_run_named_on_the_command_line_that_gives_no_figure(tmp_path, capsys):
+    c = _run(tmp_path / "C")
+    failed = _run(tmp_path / "B", experiment="B")
+    trials = pd.read_parquet(failed / "trials.parquet").assign(status="failed")
+    atomic_write_parquet(trials, failed / "trials.parquet")
+    for b in (tmp_path / "typo", failed):
+        assert _figures(tmp_path, "--b", str(b), "--c", str(c), "--dpi", "30") == 1
+        err = capsys.readouterr().err
+        assert f"not written, though asked for: every figure of --b {b}" in err
+        assert "C_vs_B_cm_regression.png" in [p.name for p in (tmp_path / "out").iterdir()]
+    assert f"skipping Experiment B: {failed} has no completed trial" in err

@@ -119,6 +119,38 @@ def test_bad_subject_parameters(tmp_path):
         load_subjects(path)
 
 
+_POPULATION_ENTRY = "[parameters.rt_grab_s]\nmean = 0.45\nsd = 0.08\nlo = 0.25\nhi = 0.8\n"
+
+
+@pytest.mark.parametrize(
+    ("edit", "match"),
+    [
+        (("mean = 0.45", 'mean = "abc"'), "mean must be a finite number, not 'abc'"),
+        (("mean = 0.45", "mean = [0.45]"), r"mean must be a finite number, not \[0.45\]"),
+        (("sd = 0.08", "sd = inf"), "sd must be a finite number, not inf"),
+        (("sd = 0.08", "sd = true"), "sd must be a finite number, not True"),
+        (("hi = 0.8", 'hi = 0.8\nlog = "no"'), "log must be true or false, not 'no'"),
+        (("lo = 0.25", "low = 0.25"), r"unknown keys \['low'\]"),
+    ],
+)
+def test_malformed_population_entries(tmp_path, edit, match):
+    path = tmp_path / "population.toml"
+    path.write_text(_POPULATION_ENTRY.replace(*edit))
+    with pytest.raises(ConfigError, match=match):
+        load_population(path)
+    path.write_text(_POPULATION_ENTRY)
+    assert load_population(path).mean == {"rt_grab_s": 0.45}
+
+
+def test_subject_files_that_are_not_text(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_bytes(b'[subjects.X]\nnote = "\xff"\n')
+    with pytest.raises(ConfigError, match="malformed TOML"):
+        load_subjects(path)
+    with pytest.raises(ConfigError, match="malformed TOML"):
+        load_population(path)
+
+
 _DRILL = (
     'name="X"\nworkpiece="drill"\nlp_cm=[18]\nsquare_cm=7\ncorners=["TL"]\niod=[4]\nrepetitions=1\n'
     'subjects=["S6"]\ncontrollers=["C3"]\n'

@@ -203,7 +203,24 @@ def test_weights_that_do_not_fit_the_architecture(bad):
     _weights(bad, _saved({1: torch.zeros(1)}))  # keys that are not names
     _refused(bad, "detector.pt", "cannot be loaded into its architecture")
     _weights(bad, _saved(build_network(architecture("cnn", N, len(SUBTASK_NAMES), DETECTOR_WINDOW.steps)).state_dict()))
-    _refused(bad, "detector.pt", r"cannot be loaded into its architecture \(Error\(s\) in loading state_dict")
+    _refused(bad, "detector.pt", r"into its architecture \(the weights' tensors do not have the shapes")
+
+
+def test_sizes_the_weights_do_not_have_fail_before_they_allocate(bad, monkeypatch):
+    """A hidden size edited in the metadata (the checksum covers the weights only) is refused from the shapes,
+    before the network is built: a hidden size of 20000 would take gigabytes."""
+    from phri_sim.learning import artifacts
+
+    built = []
+    monkeypatch.setattr(artifacts, "build_network", lambda arch: built.append(arch))
+    _edit(bad, lambda meta: meta["architecture"].update(hidden=20000))
+    _refused(bad, "detector.pt", "the weights' tensors do not have the shapes of the architecture")
+    assert built == []
+
+
+def test_architecture_keys_the_network_does_not_read(bad):
+    _edit(bad, lambda meta: meta["architecture"].update(dropout=0.5))
+    _refused(bad, "detector.json", r"architecture has keys a lstm network does not have: \['dropout'\]")
 
 
 def test_truncations_and_byte_flips_never_escape_as_another_exception(good, bad):

@@ -512,3 +512,21 @@ def test_the_report_scores_the_estimator_before_and_after_the_adaptation(tmp_pat
     assert section["after_adaptation_share"] == pytest.approx(n_after / (n_before + n_after))
     assert section["adapted_trials"] == 2 and section["c3_trials_reaching_contact"] == 3
     assert section["accuracy"] == 1.0
+
+
+def test_overwrite_refuses_to_delete_the_models_it_deploys(models_dir, tmp_path, capsys):
+    """``B --out X --overwrite --models X/models`` (e.g. ``--out runs/A``, whose models are B's default) would empty
+    X, its models included, and then run every trial without them."""
+    import shutil
+
+    from phri_sim.run_experiment import main
+
+    out = tmp_path / "A"
+    shutil.copytree(models_dir, out / "models")
+    (out / "run.json").write_text("{}")
+    before = {p.name: p.read_bytes() for p in (out / "models").iterdir()}
+    assert main(["B", "--quick", "--out", str(out), "--models", str(out / "models"), "--overwrite"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "lies inside --out" in err[0], err
+    assert {p.name: p.read_bytes() for p in (out / "models").iterdir()} == before
+    assert (out / "run.json").is_file()

@@ -349,6 +349,10 @@ def test_a_definition_name_with_a_dot_names_its_own_folder():
         (("lp_cm = [12, 20]", 'lp_cm = ["12"]'), "lp_cm must hold numbers, not '12'"),
         (("square_cm = 15", 'square_cm = "15"'), "square_cm must hold numbers, not '15'"),
         (("square_cm = 15", "square_cm = true"), "square_cm must hold numbers, not True"),
+        # Two trials would share one id (and one signals file): the ids print L_p with %g.
+        (("lp_cm = [12, 20]", "lp_cm = [12, 12.0000001]"), "print alike in the trial ids (12, 12)"),
+        (('name = "T"', f'name = "{"T" * 65}"'), "name has 65 characters, at most 64"),
+        (('description = "a tiny test experiment"', "description = 3"), "description must be a string, not 3"),
     ],
 )
 def test_bad_definitions_are_one_line_errors(edit, message, tmp_path, capsys):
@@ -406,3 +410,124 @@ def test_a_definition_named_a_runs_the_offline_stage_too(tmp_path, monkeypatch):
         assert main([str(path), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
         assert learned == [out] * expected and len(load_run(out).trials) == 4
         learned.clear()
+
+
+def _copy_run(reference: Path, out: Path) -> dict[str, bytes]:
+    shutil.copytree(reference, out)
+    return _files(out)
+
+
+def test_a_broken_scene_fails_before_overwrite_deletes_the_run(definition, reference, tmp_path, capsys, monkeypatch):
+    """A scene file that does not compile (here: no ``home`` keyframe) is one line, and the run is intact."""
+    from phri_sim import paths, scene
+
+    data = tmp_path / "data"
+    shutil.copytree(paths.assets_dir(), data / "assets")
+    xml = data / "assets" / "iiwa7" / "iiwa7.xml"  # the robot file, which the scenes include
+    xml.write_text(xml.read_text().replace('<key name="home"', '<key name="elsewhere"'))
+    monkeypatch.setenv("PHRI_SIM_DATA", str(data))
+    scene._base_spec.cache_clear()
+    out = tmp_path / "run"
+    before = _copy_run(reference, out)
+    try:
+        code = main([str(definition), "--out", str(out), "--no-progress", "--overwrite"])
+    finally:
+        scene._base_spec.cache_clear()
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "has no keyframe named 'home'" in err[0], err
+    assert _files(out) == before and (out / "run.json").is_file()
+
+
+def test_a_run_without_its_run_json_is_not_overwritten(definition, reference, tmp_path, capsys):
+    out = tmp_path / "run"
+    before = _copy_run(reference, out)
+    (out / "run.json").unlink()
+    assert main([str(definition), "--out", str(out), "--no-progress", "--seed", "1"]) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert _files(out) == before
+    assert main([str(definition), "--out", str(out), "--no-progress", "--resume"]) == 2
+    assert "run.json is missing; --overwrite starts the run over" in capsys.readouterr().err
+    assert _files(out) == before
+
+
+def test_a_trial_summary_that_is_not_json_is_run_again_on_resume(definition, reference, tmp_path):
+    import pyarrow.parquet as pq
+
+    from phri_sim.errors import DatasetError
+
+    out = tmp_path / "run"
+    before = _copy_run(reference, out)
+    victim = sorted((out / "signals").glob("*.parquet"))[0]
+    table = pq.read_table(victim)
+    pq.write_table(table.replace_schema_metadata({b"phri_sim.summary": b'{"seed": 12,'}), victim)
+    with pytest.raises(DatasetError, match="its stored summary is not valid JSON"):
+        read_trial_summary(victim)
+    assert main([str(definition), "--out", str(out), "--no-progress", "--workers", "1", "--resume"]) == 0
+    assert _files(out) == before
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--seed", "-1"], "--seed must be at least 0"),
+        (["--skip-existing", "--overwrite"], "--skip-existing and --overwrite exclude each other"),
+    ],
+)
+def test_more_usage_errors(definition, argv, message, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([str(definition), "--out", str(tmp_path / "out"), *argv])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+
+
+def test_skip_existing_makes_damaged_results_again(reference, tmp_path, monkeypatch, capsys):
+    """``A --skip-existing`` skips the cross-validation and the final models only when they can be read: a damaged
+    ``cv_results.parquet`` is computed again, damaged models trained again, and each says so."""
+    import argparse
+
+    import pandas as pd
+
+    import phri_sim.learning.crossval as crossval
+    import phri_sim.learning.cv_report as cv_report
+    import phri_sim.learning.dataset as dataset
+    import phri_sim.run_experiment as cli
+    from phri_sim.errors import DatasetError
+
+    out = tmp_path / "A"
+    shutil.copytree(reference, out)
+    (out / "cv_results.parquet").write_bytes(b"PAR1 damaged")
+    (out / "models").mkdir()
+    for name in ("detector", "estimator"):
+        (out / "models" / f"{name}.json").write_text("{}")
+        (out / "models" / f"{name}.pt").write_bytes(b"")
+    with pytest.raises(DatasetError, match=r"cv_results\.parquet: not a readable Parquet file"):
+        _ = load_run(out).cv_results
+    ran = []
+    monkeypatch.setattr(dataset, "load_trial_arrays", lambda run: [])
+    monkeypatch.setattr(crossval, "cross_validate", lambda *a, **k: ran.append("cv") or (pd.DataFrame({"x": [1]}), []))
+    monkeypatch.setattr(crossval, "fit_final_models", lambda *a, **k: ran.append("final") or {})
+    monkeypatch.setattr(cv_report, "cv_section", lambda *a, **k: {"targets": [], "markdown": ""})
+    args = argparse.Namespace(seed=0, workers=1, no_progress=True, skip_existing=True)
+    cli.run_learning(args, out, quick=False)
+    assert ran == ["cv", "final"]
+    printed = capsys.readouterr().out
+    assert "the cross-validation results in" in printed and "computing them again" in printed
+    assert "the models in" in printed and "training them again" in printed
+    assert len(load_run(out).cv_results) == 1
+
+
+def test_a_run_whose_every_trial_failed_is_an_error(definition, tmp_path, capsys, monkeypatch):
+    import phri_sim.runner as runner
+    from phri_sim.errors import PhriSimError
+
+    def broken(*args):
+        raise PhriSimError("a broken statistic")
+
+    monkeypatch.setattr(runner, "driving_trial_stats", broken)
+    out = tmp_path / "out"
+    assert main([str(definition), "--out", str(out), "--workers", "1", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no trial of T completed (most often: 'PhriSimError: a broken statistic', 8" in err[0]
+    assert len(load_run(out).trials) == 8  # recorded, for inspection

@@ -23,7 +23,7 @@ from phri_sim._version import __version__
 from phri_sim.data import atomic_write_bytes, atomic_write_json
 from phri_sim.errors import ConfigError, ModelFileError
 from phri_sim.learning.features import Normalizer, WindowSpec
-from phri_sim.learning.nets import build_network
+from phri_sim.learning.nets import ARCHITECTURES, _build, build_network
 
 __all__ = ["LoadedModel", "load_model", "save_model"]
 
@@ -125,6 +125,12 @@ def load_model(
     arch = meta.get("architecture")
     if not isinstance(arch, dict):
         raise ModelFileError(f"{meta_path}: architecture is {_short(arch)}, expected a JSON object; {_HINT}")
+    if arch.get("kind") in ARCHITECTURES:  # a key the network does not read would be ignored, not checked
+        unknown = sorted(set(arch) - {"kind", "features", "outputs", "steps", *ARCHITECTURES[arch["kind"]]})
+        if unknown:
+            raise ModelFileError(
+                f"{meta_path}: architecture has keys a {arch['kind']} network does not have: {unknown}; {_HINT}"
+            )
     # A network shaped for other windows would load, then fail (or misread its input) at the first inference.
     n = len(window.features)
     if arch.get("features") != n or arch.get("steps", window.steps) != window.steps:
@@ -162,6 +168,13 @@ def load_model(
         # KeyError, AssertionError...); with weights_only nothing from the file ran, so each means a corrupt file.
         raise ModelFileError(f"{weights_path} is not a readable weights file ({_reason(exc)}); {_HINT}") from exc
     try:
+        # The shapes first, on the meta device: sizes in the metadata that the weights do not have must fail
+        # before they allocate (a hidden size of 20000 takes gigabytes).
+        with torch.device("meta"):
+            expected_shapes = {k: tuple(v.shape) for k, v in _build(arch).state_dict().items()}
+        stored_shapes = {k: tuple(getattr(v, "shape", ())) for k, v in state.items()} if isinstance(state, dict) else {}
+        if stored_shapes != expected_shapes:
+            raise ValueError("the weights' tensors do not have the shapes of the architecture in the metadata")
         network = build_network(arch)
         network.load_state_dict(state, strict=True)
     except (RuntimeError, KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:

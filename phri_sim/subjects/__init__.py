@@ -247,8 +247,8 @@ def _read_toml(path: Path) -> dict:
     try:
         with path.open("rb") as f:
             return tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: malformed TOML: {exc}") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: malformed TOML: {exc}") from None
 
 
 def _subject_from_table(name: str, table: dict, source: Path) -> SubjectParams:
@@ -326,13 +326,20 @@ def load_population(path: str | Path | None = None) -> Population:
             raise ConfigError(f"{source}: unknown parameter {key!r}")
         if not isinstance(spec, dict) or "mean" not in spec or "sd" not in spec:
             raise ConfigError(f"{source}: parameter {key!r} needs 'mean' and 'sd'")
+        unknown = sorted(set(spec) - {"mean", "sd", "lo", "hi", "log"})
+        if unknown:
+            raise ConfigError(f"{source}: parameter {key!r} has unknown keys {unknown} (mean, sd, lo, hi, log)")
         range_lo, range_hi = _RANGES[key]
-        mean[key] = float(spec["mean"])
-        sd[key] = float(spec["sd"])
-        lo[key] = float(spec.get("lo", range_lo))
-        hi[key] = float(spec.get("hi", range_hi))
+        numbers_of = {"lo": range_lo, "hi": range_hi} | {k: spec[k] for k in ("mean", "sd", "lo", "hi") if k in spec}
+        for k, v in numbers_of.items():
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise ConfigError(f"{source}: parameter {key!r}: {k} must be a finite number, not {v!r}")
+        mean[key], sd[key] = float(numbers_of["mean"]), float(numbers_of["sd"])
+        lo[key], hi[key] = float(numbers_of["lo"]), float(numbers_of["hi"])
         if not (range_lo <= lo[key] <= mean[key] <= hi[key] <= range_hi) or sd[key] < 0:
             raise ConfigError(f"{source}: parameter {key!r} has an inconsistent mean/sd/range")
+        if not isinstance(spec.get("log", False), bool):
+            raise ConfigError(f"{source}: parameter {key!r}: log must be true or false, not {spec['log']!r}")
         if spec.get("log", False):
             log.add(key)
     return Population(mean=mean, sd=sd, log=frozenset(log), lo=lo, hi=hi)
