@@ -89,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not 1 <= args.reps <= 100 or (args.workers is not None and args.workers < 1):
         parser.error("--reps must be in [1, 100] and --workers at least 1")
+    if args.seed < 0:
+        parser.error(f"--seed must be at least 0, not {args.seed}")
     cap = MAX_WORKERS_PER_CORE * default_workers()
     if args.workers is not None and args.workers > cap:
         parser.error(f"--workers {args.workers}: at most {cap} on this machine ({default_workers()} cores)")

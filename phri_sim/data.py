@@ -51,6 +51,7 @@ from phri_sim.errors import DatasetError
 from phri_sim.testbed import SIGNAL_COLUMNS
 
 __all__ = [
+    "CV_COLUMNS",
     "SIGNAL_SCHEMA",
     "TRIAL_COLUMNS",
     "Run",
@@ -58,6 +59,7 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_parquet",
     "load_run",
+    "read_cv_results",
     "read_json",
     "read_signals",
     "read_trial_summary",
@@ -145,7 +147,7 @@ def read_trial_summary(path: str | Path) -> dict:
         raise DatasetError(f"{path}: no phri_sim summary in its metadata")
     try:
         summary = json.loads(meta[_SUMMARY_KEY])
-    except (ValueError, UnicodeDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # bad JSON or UTF-8, nesting too deep
         raise DatasetError(f"{path}: its stored summary is not valid JSON ({exc})") from None
     if not isinstance(summary, dict):
         raise DatasetError(f"{path}: its stored summary is a {type(summary).__name__}, not a table")
@@ -210,16 +212,31 @@ class Run:
         path = self.path / "cv_results.parquet"
         if not path.is_file():
             raise DatasetError(f"{self.path} has no cv_results.parquet; run `python -m phri_sim.run_experiment A`")
-        try:
-            return pd.read_parquet(path)
-        except (OSError, pa.ArrowInvalid) as exc:
-            raise DatasetError(
-                f"{path}: not a readable Parquet file ({exc}); `run_experiment A --overwrite` makes it again"
-            ) from None
+        return read_cv_results(path)
 
     @property
     def models_dir(self) -> Path:
         return self.path / "models"
+
+
+CV_COLUMNS: tuple[str, ...] = ("trial_id", "category", "fold", "task", "model", "metric", "value")
+"""The columns of ``cv_results.parquet``: one row per held-out trial x model x CV category x metric."""
+
+
+def read_cv_results(path: str | Path) -> pd.DataFrame:
+    """``cv_results.parquet``, checked to hold :data:`CV_COLUMNS`.
+
+    Raises:
+        DatasetError: It cannot be read or lacks a column.
+    """
+    try:
+        df = pd.read_parquet(path)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise DatasetError(f"{path}: not a readable Parquet file ({exc}); `run_experiment A` makes it again") from None
+    missing = [c for c in CV_COLUMNS if c not in df.columns]
+    if missing:
+        raise DatasetError(f"{path}: not cross-validation results (no column {', '.join(missing)})")
+    return df
 
 
 def load_run(path: str | Path) -> Run:

@@ -31,6 +31,7 @@ __all__ = [
     "LP_RANGE_CM",
     "NAME_MAX_CHARS",
     "SQUARE_MAX_CM",
+    "TRIAL_ID_MAX_CHARS",
     "WORKPIECES",
     "ExperimentDef",
     "TrialSpec",
@@ -73,6 +74,10 @@ _KEYS = {
     "spindle",
 }
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+
+TRIAL_ID_MAX_CHARS = 160
+"""The longest trial id: it names the trial's signals file (file names stop at 255 bytes; the writer adds a
+temporary suffix)."""
 
 NAME_MAX_CHARS = 64
 """The longest experiment name: it starts every trial id, which names a signals file (file names stop at 255
@@ -159,6 +164,11 @@ class TrialSpec:
                 raise ConfigError(f"trial {key} must be an integer of at least {lo}, not {value!r}")
         if not isinstance(self.spindle, SpindleConfig):
             raise ConfigError(f"trial spindle must be a SpindleConfig, not {type(self.spindle).__name__}")
+        if len(self.trial_id) > TRIAL_ID_MAX_CHARS:  # it names a file, with a temporary suffix while written
+            raise ConfigError(
+                f"trial id {self.trial_id[:40]}... has {len(self.trial_id)} characters, at most "
+                f"{TRIAL_ID_MAX_CHARS}: shorten the experiment's or the subject's name"
+            )
 
     @property
     def trial_id(self) -> str:

@@ -54,7 +54,7 @@ from phri_sim import plotting
 from phri_sim._cli import OneLineParser
 from phri_sim.data import Run, load_run
 from phri_sim.drilling import SPINDLE_SWITCH_ON
-from phri_sim.errors import DatasetError
+from phri_sim.errors import DatasetError, PhriSimError
 from phri_sim.paths import file_in_the_way
 
 __all__ = ["FIGURE_NAMES", "STUDY_FIGURE_NAMES", "main", "write_figures"]
@@ -190,8 +190,8 @@ def write_figures(
     """Write the figures of the given runs into ``out`` as PNG files.
 
     Args:
-        a, b, c: Run directories of Experiments A, B and C; ``None`` (or a missing run, or a run of another
-            experiment) skips its figures.
+        a, b, c: Run directories of Experiments A, B and C; ``None`` (or a missing or unreadable run, one without a
+            completed trial, or a run of another experiment) skips its figures.
         out: Output folder (created).
         dpi: Resolution of the PNG files.
         note: Called with a line for each thing skipped and each file written (default: print to stderr).
@@ -265,7 +265,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             setattr(args, name.lower(), Path(f"runs/{name}-quick"))
     if not DPI_RANGE[0] <= args.dpi <= DPI_RANGE[1]:  # a huge one renders gigapixel images (MemoryError)
         p.error(f"--dpi must be in [{DPI_RANGE[0]}, {DPI_RANGE[1]}], not {args.dpi}")
-    blocking = file_in_the_way(args.out)
+    try:
+        blocking = file_in_the_way(args.out)
+    except PhriSimError as exc:
+        p.error(f"--out: {exc}")
     if blocking is not None:
         p.error(f"--out {args.out}: {blocking} is a file, not a folder")
     created = not args.out.exists()

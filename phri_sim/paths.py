@@ -55,6 +55,10 @@ def file_in_the_way(path: Path) -> Path | None:
     """The file, if any, that stops ``path`` from being (or becoming) a folder: ``path`` itself or the nearest
     existing folder above it, when that is not a folder."""
     for candidate in (path, *path.parents):
-        if candidate.exists():
+        try:
+            exists = candidate.exists()
+        except OSError as exc:  # a name too long for the file system, say
+            raise ConfigError(f"{path}: not a usable path ({exc.strerror or exc})") from None
+        if exists:
             return None if candidate.is_dir() else candidate
     return None

@@ -6,7 +6,6 @@ whole report is rendered from it again, so the Markdown always matches the numbe
 
 from __future__ import annotations
 
-import json
 import math
 from collections import Counter
 from pathlib import Path
@@ -14,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from phri_sim.data import atomic_write_bytes, atomic_write_json
+from phri_sim.data import atomic_write_bytes, atomic_write_json, read_json
 from phri_sim.driving_stats import PROFILE_POINTS, calibration_table
 from phri_sim.metrics import SUBTASK_NAMES
 
@@ -97,7 +96,7 @@ def update_summary(run_dir: str | Path, section: str, content: dict, header: dic
     """Set ``section`` of ``summary.json`` (and top-level ``header`` fields), then re-render ``report.md``."""
     run_dir = Path(run_dir)
     path = run_dir / "summary.json"
-    summary = json.loads(path.read_text()) if path.is_file() else {}
+    summary = read_json(path)  # {} when there is none; a corrupt one is a DatasetError
     summary.update(header or {})
     summary[section] = content
     atomic_write_json(path, summary)

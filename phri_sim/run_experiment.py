@@ -28,7 +28,7 @@ from phri_sim.experiments import ExperimentDef, load_experiment
 from phri_sim.parallel import BACKENDS, MAX_WORKERS_PER_CORE, default_workers
 from phri_sim.paths import experiments_dir, file_in_the_way
 from phri_sim.report import collection_summary, update_summary
-from phri_sim.runner import CollectionOptions, check_same_run, collect
+from phri_sim.runner import CollectionOptions, check_same_run, check_scenes, collect
 
 __all__ = ["main"]
 
@@ -191,6 +191,9 @@ def run_collection(
     if args.skip_existing and (out / "trials.parquet").is_file():
         check_same_run(out, experiment, options, quick)  # skipping must not pass another run off as this one
         print(f"Experiment {name}: collection exists in {out}, skipped (--skip-existing)")
+        from phri_sim.data import load_run
+
+        _refuse_no_completed_trial(name, out, load_run(out).trials)
     else:
         _collect_and_summarize(experiment, out, options, quick)
     if args.rerun is not None:  # from the data just collected or, with the collection skipped, those already there
@@ -220,8 +223,13 @@ def _collect_and_summarize(experiment: ExperimentDef, out: Path, options: Collec
         f"Experiment {name}: {t['ok']} of {t['total']} trials completed, {t['failed']} failed; {timing}; "
         f"dataset in {out}"
     )
-    if t["ok"] == 0 and t["total"] > 0:  # a run with nothing to learn from or report on is not a success
-        reasons = result.trials.error.fillna("").astype(str).value_counts()
+    _refuse_no_completed_trial(name, out, result.trials)
+
+
+def _refuse_no_completed_trial(name: str, out: Path, trials) -> None:
+    """A run with nothing to learn from or report on is not a success: an error that names the commonest reason."""
+    if len(trials) and not (trials.status == "ok").any():
+        reasons = trials.error.fillna("").astype(str).value_counts()
         raise PhriSimError(
             f"no trial of {name} completed (most often: {reasons.index[0][:120]!r}, {reasons.iloc[0]} trials); the "
             f"failed trials are recorded in {out / 'trials.parquet'}"
@@ -285,13 +293,9 @@ def run_learning(args, out: Path, quick: bool) -> None:
 
 
 def _read_cv_results(path: Path) -> None:
-    import pandas as pd
-    import pyarrow as pa
+    from phri_sim.data import read_cv_results
 
-    try:
-        pd.read_parquet(path)
-    except (OSError, pa.ArrowInvalid) as exc:
-        raise PhriSimError(f"not a readable Parquet file ({exc})") from None
+    read_cv_results(path)
 
 
 def _load_models(models: Path) -> None:
@@ -374,7 +378,9 @@ def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Pat
     out = args.out if args.out is not None else _default_out(folder, quick)
     _check_online_settings(args, out, experiment, quick, models, settings)
     loaded = OnlineModels.load(models)  # fail early, with the reason and the command that makes them
-    if args.overwrite and Path(models).resolve().is_relative_to(Path(out).resolve()):
+    # --overwrite empties a run's folder (one with a run.json), its models/ included.
+    inside = Path(models).resolve().is_relative_to(Path(out).resolve())
+    if args.overwrite and inside and (Path(out) / "run.json").exists():
         raise PhriSimError(
             f"--models {models} lies inside --out {out}, which --overwrite empties (its models/ included): "
             "choose another --out, or copy the models elsewhere first"
@@ -457,6 +463,8 @@ def main(argv: list[str] | None = None) -> int:
             a, b, c = definitions
             if args.models is not None:  # B and C deploy these instead of A's: checked before A runs
                 _load_models(Path(args.models))
+            for d in definitions:  # C's drilling board too, before A and B are overwritten
+                check_scenes(d.trials(args.seed))
             out = run_collection(args, a, "A", True)
             run_learning(args, out, True)
             run_online(args, b, "B", True)

@@ -13,7 +13,7 @@ import math
 import shutil
 import time
 import traceback
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +31,7 @@ from phri_sim.subjects import SubjectParams, load_subjects
 from phri_sim.testbed import TestbedConfig
 from phri_sim.trial import run_trial
 
-__all__ = ["CollectionOptions", "CollectionResult", "check_same_run", "collect"]
+__all__ = ["CollectionOptions", "CollectionResult", "check_same_run", "check_scenes", "collect"]
 
 _NAN_STATS = {
     "driving_s": math.nan,
@@ -122,12 +122,14 @@ def _plain(value):
     return value.item() if hasattr(value, "item") else value.tolist()
 
 
-def warm_up() -> None:
-    """Compile (or load from numba's cache) the loop's kernels once, before worker processes fork."""
-    from phri_sim.experiments import load_experiment
+def warm_up(spec: TrialSpec | None = None) -> None:
+    """Compile (or load from numba's cache) the loop's kernels once, before worker processes fork: 50 ms of
+    ``spec`` (default: Experiment A's first trial) under the rule-based controller, with the default subject."""
+    if spec is None:
+        from phri_sim.experiments import load_experiment
 
-    spec = load_experiment("A").trials(0)[0]
-    run_trial(spec, SubjectParams(), max_duration_s=0.05)
+        spec = load_experiment("A").trials(0)[0]
+    run_trial(replace(spec, controller="rule"), SubjectParams(), max_duration_s=0.05)
 
 
 def _failed_summary(spec: TrialSpec, error: str) -> dict:
@@ -232,16 +234,16 @@ def check_same_run(out: Path, experiment: ExperimentDef, options: CollectionOpti
 
 
 _RUN_FILES = ("signals", "trials.parquet", "summary.json", "report.md", "cv_results.parquet", "models", "run.json")
-"""What a run folder holds: any of them (and its run.json may be lost) means the folder holds a run."""
+"""What ``--overwrite`` deletes from a run's folder (one with a ``run.json``)."""
 
 
-def _holds_run(out: Path) -> bool:
-    return any((out / name).exists() for name in _RUN_FILES if name != "signals") or any(
-        (out / "signals").glob("*.parquet")
-    )
+def _run_parts(out: Path) -> list[str]:
+    """The data a run writes that lie in ``out`` (a folder with them holds a run, whether its run.json is there)."""
+    parts = [name for name in ("trials.parquet", "summary.json") if (out / name).exists()]
+    return parts + (["signals/"] if any((out / "signals").glob("*.parquet")) else [])
 
 
-def _check_scenes(specs: list[TrialSpec]) -> None:
+def check_scenes(specs: list[TrialSpec]) -> None:
     """Build every scene the trials need once (a broken scene file must fail before ``--overwrite`` deletes)."""
     from phri_sim.scene import build_model
 
@@ -250,11 +252,19 @@ def _check_scenes(specs: list[TrialSpec]) -> None:
 
 
 def _check_out(out: Path, info: dict, options: CollectionOptions) -> None:
-    """Refuse an output folder the options cannot use: a file, or a run that is neither resumed nor overwritten."""
+    """Refuse an output folder the options cannot use: a file, a run that is neither resumed nor overwritten, or
+    a run's data without its ``run.json`` (which run they are, and so what ``--overwrite`` may delete, is unknown)."""
     _check_folder(out)
-    if _holds_run(out) and not options.overwrite:
+    has_run_json, parts = (out / "run.json").exists(), _run_parts(out)
+    if not has_run_json and parts:
+        raise DatasetError(
+            f"{out} holds a run's data ({', '.join(parts)}) but no run.json, so it cannot be resumed and "
+            "--overwrite does not know what to delete: remove them, or choose another --out"
+        )
+    if has_run_json and not options.overwrite:
         if options.resume:
             _refuse_another_run(out, info, "resume it with the same options")
+            read_json(out / "summary.json")  # a corrupt one fails now, not after the trials have run
         else:
             raise DatasetError(f"{out} already holds a run: pass --resume to finish it, or --overwrite to start over")
 
@@ -262,14 +272,14 @@ def _check_out(out: Path, info: dict, options: CollectionOptions) -> None:
 def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
     """The run folder, ready for the trials (``--overwrite``: emptied first); checked by :func:`_check_out`."""
     run_json = out / "run.json"
-    if options.overwrite and _holds_run(out):
+    if options.overwrite and run_json.exists():
         # Everything derived from the old data goes too: stale cross-validation results or models beside new
         # trials would be read as this run's.
         for name in _RUN_FILES:
             target = out / name
-            if target.is_dir():
+            if target.is_dir() and not target.is_symlink():
                 shutil.rmtree(target)
-            else:
+            else:  # a file, or a link (to a models folder elsewhere, say): the link goes, not what it points to
                 target.unlink(missing_ok=True)
     try:
         (out / "signals").mkdir(parents=True, exist_ok=True)
@@ -301,8 +311,8 @@ def collect(
     # the scene files and the loop's kernels are checked first.
     _check_out(out, info, options)
     check_backend(options.backend, options.address)
-    _check_scenes(specs)
-    warm_up()
+    check_scenes(specs)
+    warm_up(specs[0])  # this experiment's scene and kernels (not A's definition, which may be broken or gone)
     _prepare(out, info, options)
     signals_dir = out / "signals"
     done: dict[str, dict] = {}
@@ -314,7 +324,9 @@ def collect(
                     summary = read_trial_summary(path)
                 except DatasetError:
                     continue  # unreadable: run it again
-                if summary.get("seed") == spec.seed:
+                # The trial's own record, complete: another trial's, or one without a status, is run again.
+                same = summary.get("seed") == spec.seed and summary.get("trial_id") == spec.trial_id
+                if same and summary.get("status") in ("ok", "failed"):
                     done[spec.trial_id] = summary
     todo = [s for s in specs if s.trial_id not in done]
     jobs = [(s, subjects[s.subject], signals_dir, options.safety, options.policy_factory) for s in todo]

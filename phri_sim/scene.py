@@ -77,12 +77,12 @@ class SceneConditions:
             raise ConfigError(f"timestep_s={self.timestep_s} must be in (0, 0.002] s")
 
 
-@functools.lru_cache(maxsize=4)
 def _one_line(exc: Exception) -> str:
     """MuJoCo's message of ``exc`` on one line (its parse and compile errors span several)."""
     return " ".join(str(exc).strip("'\" ").split())
 
 
+@functools.lru_cache(maxsize=4)
 def home_tip_position(workpiece: Workpiece = "spring") -> np.ndarray:
     """World position [m] of the ``tip`` site in the ``home`` keyframe (read from the model, not assumed).
 

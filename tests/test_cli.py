@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -171,6 +172,7 @@ def test_calibrate_refuses_an_empty_or_repeated_subject_list(names, expected, no
 
 def test_calibrate_caps_its_workers_as_run_experiment_does(no_calibration, capsys):
     assert "--workers 100000: at most" in _usage_error(capsys, calibrate.main, ["--workers", "100000"])
+    assert "--seed must be at least 0" in _usage_error(capsys, calibrate.main, ["--seed", "-1"])
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -288,6 +290,7 @@ def test_figures_fails_on_a_run_named_on_the_command_line_that_gives_no_figure(t
     trials = pd.read_parquet(failed / "trials.parquet").assign(status="failed")
     atomic_write_parquet(trials, failed / "trials.parquet")
     for b in (tmp_path / "typo", failed):
+        shutil.rmtree(tmp_path / "out", ignore_errors=True)
         assert _figures(tmp_path, "--b", str(b), "--c", str(c), "--dpi", "30") == 1
         err = capsys.readouterr().err
         assert f"not written, though asked for: every figure of --b {b}" in err

@@ -247,6 +247,7 @@ def test_bad_task_geometry_and_trial_context():
         ({"controller": ""}, "controller"),
         ({"subject": "S 1"}, "subject"),
         ({"rep": True}, "rep"),
+        ({"subject": "S" * 200}, "characters, at most 160: shorten the experiment's or the subject's name"),
     ],
 )
 def test_a_trial_spec_refuses_bad_values(change, message):

@@ -220,7 +220,7 @@ def test_sizes_the_weights_do_not_have_fail_before_they_allocate(bad, monkeypatc
 
 def test_architecture_keys_the_network_does_not_read(bad):
     _edit(bad, lambda meta: meta["architecture"].update(dropout=0.5))
-    _refused(bad, "detector.json", r"architecture has keys a lstm network does not have: \['dropout'\]")
+    _refused(bad, "detector.json", r"architecture has keys that a network of kind 'lstm' does not have: \['dropout'\]")
 
 
 def test_truncations_and_byte_flips_never_escape_as_another_exception(good, bad):

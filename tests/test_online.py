@@ -530,3 +530,78 @@ def test_overwrite_refuses_to_delete_the_models_it_deploys(models_dir, tmp_path,
     assert len(err) == 1 and "lies inside --out" in err[0], err
     assert {p.name: p.read_bytes() for p in (out / "models").iterdir()} == before
     assert (out / "run.json").is_file()
+    # A folder with models in it but no run is not emptied by --overwrite: the run goes ahead there.
+    import phri_sim.run_experiment as cli
+
+    fresh = tmp_path / "fresh"
+    shutil.copytree(models_dir, fresh / "models")
+    reached = []
+
+    def collected(args, experiment, folder, quick, **kwargs):
+        reached.append(experiment.name)
+        raise cli.PhriSimError("stopped here")
+
+    cli_run_collection = cli.run_collection
+    cli.run_collection = collected
+    try:
+        assert main(["B", "--quick", "--out", str(fresh), "--models", str(fresh / "models"), "--overwrite"]) == 2
+    finally:
+        cli.run_collection = cli_run_collection
+    assert reached == ["B"] and "stopped here" in capsys.readouterr().err
+
+
+def _two_controller_run(tmp_path, c3_wrong_steps: int):
+    """A hand-made online run: 12 units under C2 and C3, and a failed C2 trial among them. C2 reads every step
+    right; C3 reads ``c3_wrong_steps`` steps of Idle from t = 0.1 s, far from any transition, as Tool-Attachment."""
+    import pandas as pd
+
+    from phri_sim.data import Run
+
+    (tmp_path / "signals").mkdir(parents=True)
+    n = 150  # 3 s at 20 ms: Idle to 1 s, Driving to 2 s, Contact after
+    t = np.arange(n) * 0.02
+    phase = np.r_[np.zeros(50, int), np.full(50, 2), np.full(50, 3)]
+    lam = np.clip((t - 1.0), 0.0, 1.0)
+    rows = []
+    for rep in range(1, 13):
+        for controller in ("C2", "C3"):
+            pred = phase.copy()
+            if controller == "C3":
+                pred[5 : 5 + c3_wrong_steps] = 1
+            est = np.where(pred == 2, lam, np.nan)
+            trial_id = f"B-S6-L18-BR-I4-{controller}-r{rep}"
+            frame = {"t": t, "phase": phase, "phase_pred": pred, "lam": lam, "progress_est": est}
+            pd.DataFrame(frame).to_parquet(tmp_path / "signals" / f"{trial_id}.parquet")
+            confusion = np.zeros((4, 4), int)
+            np.add.at(confusion, (phase, pred), 1)
+            accuracy = float(np.mean(pred == phase))
+            rows.append({"trial_id": trial_id, "controller": controller, "rep": rep, "status": "ok",
+                         "online_confusion": confusion.ravel().tolist(), "online_accuracy": accuracy})  # fmt: skip
+        if rep == 6:  # a failed trial in the middle of the table: the report must not shift the rows after it
+            rows.append({"trial_id": "B-S6-L18-BR-I4-C2-r99", "controller": "C2", "rep": 99, "status": "failed"})
+    trials = pd.DataFrame(rows).assign(subject="S6", corner="BR", lp_cm=18.0, iod=4.0, error=None)
+    for column in ("fh_avg_n", "v_avg_mps", "effort_j", "osc_peak", "online_weighted_f1", "estimator_rmse"):
+        trials[column] = 1.0
+    trials = trials.assign(estimator_r2=1.0, estimator_coverage=1.0, detector_us=1.0, estimator_us=1.0)
+    trials = trials.assign(t_c=2.0, t_adapt=math.nan, adapted_before_contact=False, adapt_lead_s=math.nan)
+    return Run(path=tmp_path, trials=trials.assign(driving_s=1.0), summary={}, info={})
+
+
+def test_the_report_says_whether_detection_differs_between_controllers(tmp_path):
+    from phri_sim.online_report import online_section
+
+    # C3 misreads 10 steps of Idle in every unit: accuracy differs, in all 12 pairs; concurrency does not (the
+    # +-0.5 s intervals of the onset and of Contact hold steps 25-125), so the sentence reads accuracy.
+    section = online_section(_two_controller_run(tmp_path / "differ", c3_wrong_steps=10), "B")
+    assert section["accuracy_differs_between"] == ["C2 vs C3"]
+    assert "significantly different for C2 vs C3" in section["markdown"]
+    stats = section["task_metrics"]
+    assert stats["online_concurrency"]["C2"]["median"] == stats["online_concurrency"]["C3"]["median"] == 1.0
+    # Fluctuation: C3 changes twice outside the intervals, whose step pairs (0-24 and 126-149) span 0.94 s; the
+    # failed trial has no signals and must not shift the rows after it (C2's would read C3's values).
+    assert stats["online_fluctuation_hz"]["C2"]["median"] == 0.0
+    assert stats["online_fluctuation_hz"]["C3"]["median"] == pytest.approx(2 / 0.94)
+    # No misreading anywhere: no pair differs.
+    section = online_section(_two_controller_run(tmp_path / "same", c3_wrong_steps=0), "B")
+    assert section["accuracy_differs_between"] == []
+    assert "no pair differs significantly" in section["markdown"]

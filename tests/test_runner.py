@@ -3,6 +3,7 @@ recorded failures, and one-line usage errors."""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
@@ -15,7 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from phri_sim.data import SIGNAL_SCHEMA, TRIAL_COLUMNS, load_run, read_trial_summary
+from phri_sim.data import (
+    CV_COLUMNS,
+    SIGNAL_SCHEMA,
+    TRIAL_COLUMNS,
+    load_run,
+    read_cv_results,
+    read_trial_summary,
+)
 from phri_sim.experiments import load_experiment
 from phri_sim.paths import experiments_dir
 from phri_sim.run_experiment import main
@@ -417,38 +425,103 @@ def _copy_run(reference: Path, out: Path) -> dict[str, bytes]:
     return _files(out)
 
 
-def test_a_broken_scene_fails_before_overwrite_deletes_the_run(definition, reference, tmp_path, capsys, monkeypatch):
-    """A scene file that does not compile (here: no ``home`` keyframe) is one line, and the run is intact."""
+def _broken_data(tmp_path: Path, monkeypatch, file: str, edit) -> None:
+    """PHRI_SIM_DATA pointing at a copy of the assets with ``file`` edited; the scene caches cleared."""
     from phri_sim import paths, scene
 
     data = tmp_path / "data"
     shutil.copytree(paths.assets_dir(), data / "assets")
-    xml = data / "assets" / "iiwa7" / "iiwa7.xml"  # the robot file, which the scenes include
-    xml.write_text(xml.read_text().replace('<key name="home"', '<key name="elsewhere"'))
+    path = data / "assets" / "iiwa7" / file
+    path.write_text(edit(path.read_text()))
     monkeypatch.setenv("PHRI_SIM_DATA", str(data))
     scene._base_spec.cache_clear()
+    scene.home_tip_position.cache_clear()
+
+
+@pytest.fixture
+def clear_scene_caches():
+    from phri_sim import scene
+
+    yield
+    scene._base_spec.cache_clear()
+    scene.home_tip_position.cache_clear()
+
+
+@pytest.mark.parametrize(
+    ("file", "edit", "message"),
+    [
+        # the robot file, which both scenes include: no `home` keyframe
+        ("iiwa7.xml", lambda xml: xml.replace('<key name="home"', '<key name="elsewhere"'), "no keyframe named 'home'"),
+        # a truncated file: MuJoCo's parse error spans several lines, the message one
+        ("iiwa7.xml", lambda xml: xml[: len(xml) // 2], "cannot load"),
+    ],
+)
+def test_a_broken_scene_fails_before_overwrite_deletes_the_run(
+    definition, reference, file, edit, message, tmp_path, capsys, monkeypatch, clear_scene_caches
+):
+    """A scene file that cannot be used is one line, and the run in --out is intact."""
+    _broken_data(tmp_path, monkeypatch, file, edit)
     out = tmp_path / "run"
     before = _copy_run(reference, out)
-    try:
-        code = main([str(definition), "--out", str(out), "--no-progress", "--overwrite"])
-    finally:
-        scene._base_spec.cache_clear()
-    assert code == 2
+    assert main([str(definition), "--out", str(out), "--no-progress", "--overwrite"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "has no keyframe named 'home'" in err[0], err
+    assert len(err) == 1 and message in err[0], err
     assert _files(out) == before and (out / "run.json").is_file()
 
 
+def test_a_broken_drilling_scene_fails_before_overwrite_deletes(
+    reference, tmp_path, capsys, monkeypatch, clear_scene_caches
+):
+    """The spring scene is fine (the loop's warm-up uses it); the drilling board's lacks its target."""
+    _broken_data(tmp_path, monkeypatch, "scene_drill.xml", lambda xml: xml.replace('name="target"', 'name="aim"'))
+    drill = tmp_path / "D.toml"
+    drill.write_text(TINY.format(reps=1).replace('"spring"', '"drill"').replace("square_cm = 15", "square_cm = 7"))
+    out = tmp_path / "run"
+    before = _copy_run(reference, out)
+    assert main([str(drill), "--out", str(out), "--no-progress", "--overwrite"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "scene_drill.xml has no geom named 'target'" in err[0], err
+    assert _files(out) == before
+
+
 def test_a_run_without_its_run_json_is_not_overwritten(definition, reference, tmp_path, capsys):
+    """Without run.json nothing says which run the data are, so no option may delete or extend them."""
     out = tmp_path / "run"
     before = _copy_run(reference, out)
     (out / "run.json").unlink()
-    assert main([str(definition), "--out", str(out), "--no-progress", "--seed", "1"]) == 2
-    assert "already holds a run" in capsys.readouterr().err
-    assert _files(out) == before
+    for flags in ([], ["--resume"], ["--overwrite"]):
+        assert main([str(definition), "--out", str(out), "--no-progress", "--seed", "1", *flags]) == 2
+        err = capsys.readouterr().err
+        assert "holds a run's data (trials.parquet, summary.json, signals/) but no run.json" in err, (flags, err)
+        assert _files(out) == before
+    # The signals alone are a run's data too.
+    for name in ("trials.parquet", "summary.json", "report.md"):
+        (out / name).unlink(missing_ok=True)
+    assert main([str(definition), "--out", str(out), "--no-progress", "--overwrite"]) == 2
+    assert "holds a run's data (signals/) but no run.json" in capsys.readouterr().err
+
+
+def test_a_folder_without_a_run_is_used_and_what_it_holds_is_kept(definition, reference, tmp_path, capsys):
+    """A folder with other things in it (a models folder, notes) is not a run: the run goes there, and they stay."""
+    out = tmp_path / "mine"
+    (out / "models").mkdir(parents=True)
+    (out / "models" / "weights.bin").write_bytes(b"mine")
+    (out / "notes.txt").write_text("mine")
+    assert main([str(definition), "--out", str(out), "--no-progress", "--workers", "1"]) == 0
+    assert (out / "models" / "weights.bin").read_bytes() == b"mine"
+    assert (out / "notes.txt").read_text() == "mine"
+    assert _files(out) == _files(reference)
+    # Now the folder holds a run (this one): --overwrite starts it over, and a run's models/ goes with it.
+    assert main([str(definition), "--out", str(out), "--no-progress", "--workers", "1", "--overwrite"]) == 0
+    assert not (out / "models").exists() and (out / "notes.txt").read_text() == "mine"
+    assert _files(out) == _files(reference)
+
+
+def test_a_run_json_that_is_a_folder_is_named_as_such(definition, tmp_path, capsys):
+    out = tmp_path / "run"
+    (out / "run.json").mkdir(parents=True)
     assert main([str(definition), "--out", str(out), "--no-progress", "--resume"]) == 2
-    assert "run.json is missing; --overwrite starts the run over" in capsys.readouterr().err
-    assert _files(out) == before
+    assert "run.json is not a file; --overwrite starts the run over" in capsys.readouterr().err
 
 
 def test_a_trial_summary_that_is_not_json_is_run_again_on_resume(definition, reference, tmp_path):
@@ -463,6 +536,18 @@ def test_a_trial_summary_that_is_not_json_is_run_again_on_resume(definition, ref
     pq.write_table(table.replace_schema_metadata({b"phri_sim.summary": b'{"seed": 12,'}), victim)
     with pytest.raises(DatasetError, match="its stored summary is not valid JSON"):
         read_trial_summary(victim)
+    # A record that is valid JSON with the trial's seed but no status is not a finished trial either.
+    second = sorted((out / "signals").glob("*.parquet"))[1]
+    record = read_trial_summary(second)
+    del record["status"]
+    pq.write_table(
+        pq.read_table(second).replace_schema_metadata({b"phri_sim.summary": json.dumps(record).encode()}), second
+    )
+    scalar = out / "scalar.parquet"
+    pq.write_table(table.replace_schema_metadata({b"phri_sim.summary": b"[1, 2]"}), scalar)
+    with pytest.raises(DatasetError, match="its stored summary is a list, not a table"):
+        read_trial_summary(scalar)
+    scalar.unlink()
     assert main([str(definition), "--out", str(out), "--no-progress", "--workers", "1", "--resume"]) == 0
     assert _files(out) == before
 
@@ -504,9 +589,14 @@ def test_skip_existing_makes_damaged_results_again(reference, tmp_path, monkeypa
         (out / "models" / f"{name}.pt").write_bytes(b"")
     with pytest.raises(DatasetError, match=r"cv_results\.parquet: not a readable Parquet file"):
         _ = load_run(out).cv_results
+    shutil.copy(out / "trials.parquet", tmp_path / "not_cv.parquet")  # readable, but not CV results
+    with pytest.raises(DatasetError, match=r"not cross-validation results \(no column category, fold, task"):
+        read_cv_results(tmp_path / "not_cv.parquet")
     ran = []
     monkeypatch.setattr(dataset, "load_trial_arrays", lambda run: [])
-    monkeypatch.setattr(crossval, "cross_validate", lambda *a, **k: ran.append("cv") or (pd.DataFrame({"x": [1]}), []))
+    monkeypatch.setattr(
+        crossval, "cross_validate", lambda *a, **k: ran.append("cv") or (pd.DataFrame({c: [1] for c in CV_COLUMNS}), [])
+    )
     monkeypatch.setattr(crossval, "fit_final_models", lambda *a, **k: ran.append("final") or {})
     monkeypatch.setattr(cv_report, "cv_section", lambda *a, **k: {"targets": [], "markdown": ""})
     args = argparse.Namespace(seed=0, workers=1, no_progress=True, skip_existing=True)
@@ -531,3 +621,52 @@ def test_a_run_whose_every_trial_failed_is_an_error(definition, tmp_path, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no trial of T completed (most often: 'PhriSimError: a broken statistic', 8" in err[0]
     assert len(load_run(out).trials) == 8  # recorded, for inspection
+    assert main([str(definition), "--out", str(out), "--no-progress", "--skip-existing"]) == 2
+    assert "no trial of T completed" in capsys.readouterr().err
+
+
+def test_quick_checks_the_models_it_was_given_before_a_runs(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["quick", "--models", str(tmp_path / "nothing"), "--no-progress"]) == 2
+    assert "models folder" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()  # A-quick was not collected
+
+
+def test_a_corrupt_summary_fails_a_resume_before_any_trial_runs(definition, reference, tmp_path, capsys):
+    out = tmp_path / "run"
+    before = _copy_run(reference, out)
+    (out / "summary.json").write_text('{"collection": ')
+    victim = sorted((out / "signals").glob("*.parquet"))[0]
+    victim.unlink()
+    assert main([str(definition), "--out", str(out), "--no-progress", "--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "summary.json: not readable as JSON" in err[0], err
+    assert not victim.exists()  # nothing ran
+    assert {k: v for k, v in _files(out).items() if k != victim.name} == {
+        k: v for k, v in before.items() if k != victim.name
+    }
+
+
+def test_a_custom_definition_runs_without_experiment_a(definition, tmp_path, monkeypatch):
+    """The loop's warm-up runs the experiment being collected, not A's definition (which may be broken or gone)."""
+    from phri_sim import paths
+
+    data = tmp_path / "data"
+    shutil.copytree(paths.experiments_dir(), data / "experiments")
+    (data / "experiments" / "A.toml").unlink()
+    monkeypatch.setenv("PHRI_SIM_DATA", str(data))
+    assert main([str(definition), "--out", str(tmp_path / "out"), "--no-progress", "--workers", "1"]) == 0
+
+
+def test_quick_builds_every_scene_before_it_overwrites_anything(tmp_path, capsys, monkeypatch, clear_scene_caches):
+    _broken_data(tmp_path, monkeypatch, "scene_drill.xml", lambda xml: xml.replace('name="target"', 'name="aim"'))
+    monkeypatch.chdir(tmp_path)
+    assert main(["quick", "--no-progress"]) == 2
+    assert "scene_drill.xml has no geom named 'target'" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()  # A's and B's quick runs were not started
+
+
+def test_an_out_path_the_file_system_cannot_hold_is_one_line(definition, tmp_path, capsys):
+    assert main([str(definition), "--out", str(tmp_path / ("x" * 300)), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a usable path (File name too long)" in err[0], err

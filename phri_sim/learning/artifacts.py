@@ -129,7 +129,8 @@ def load_model(
         unknown = sorted(set(arch) - {"kind", "features", "outputs", "steps", *ARCHITECTURES[arch["kind"]]})
         if unknown:
             raise ModelFileError(
-                f"{meta_path}: architecture has keys a {arch['kind']} network does not have: {unknown}; {_HINT}"
+                f"{meta_path}: architecture has keys that a network of kind {arch['kind']!r} does not have: "
+                f"{unknown}; {_HINT}"
             )
     # A network shaped for other windows would load, then fail (or misread its input) at the first inference.
     n = len(window.features)
