@@ -229,13 +229,24 @@ def read_cv_results(path: str | Path) -> pd.DataFrame:
     Raises:
         DatasetError: It cannot be read or lacks a column.
     """
+    return _read_table(
+        Path(path),
+        CV_COLUMNS,
+        "not a readable Parquet file ({exc}); `run_experiment A` makes it again",
+        lambda missing: f"not cross-validation results (no column {', '.join(missing)})",
+    )
+
+
+def _read_table(path: Path, columns, unreadable: str, lacking) -> pd.DataFrame:
+    """The Parquet table at ``path``, which must hold ``columns``; else a DatasetError naming the file, with
+    ``unreadable`` (formatted with the reader's ``exc``) or ``lacking(missing columns)``."""
     try:
         df = pd.read_parquet(path)
     except (OSError, pa.ArrowInvalid) as exc:
-        raise DatasetError(f"{path}: not a readable Parquet file ({exc}); `run_experiment A` makes it again") from None
-    missing = [c for c in CV_COLUMNS if c not in df.columns]
+        raise DatasetError(f"{path}: {unreadable.format(exc=exc)}") from None
+    missing = [c for c in columns if c not in df.columns]
     if missing:
-        raise DatasetError(f"{path}: not cross-validation results (no column {', '.join(missing)})")
+        raise DatasetError(f"{path}: {lacking(missing)}")
     return df
 
 
@@ -249,13 +260,7 @@ def load_run(path: str | Path) -> Run:
     trials_path = path / "trials.parquet"
     if not trials_path.is_file():
         raise DatasetError(f"{path} is not a finished run: no trials.parquet (run python -m phri_sim.run_experiment)")
-    try:
-        trials = pd.read_parquet(trials_path)
-    except (OSError, pa.ArrowInvalid) as exc:
-        raise DatasetError(f"{trials_path}: cannot read ({exc})") from exc
-    missing = [c for c in TRIAL_COLUMNS if c not in trials.columns]
-    if missing:
-        raise DatasetError(f"{trials_path}: missing columns {missing}")
+    trials = _read_table(trials_path, TRIAL_COLUMNS, "cannot read ({exc})", lambda cols: f"missing columns {cols}")
     return Run(path=path, trials=trials, summary=read_json(path / "summary.json"), info=read_json(path / "run.json"))
 
 
