@@ -232,7 +232,7 @@ def read_cv_results(path: str | Path) -> pd.DataFrame:
     return _read_table(
         Path(path),
         CV_COLUMNS,
-        "not a readable Parquet file ({exc}); `run_experiment A` makes it again",
+        "not a readable Parquet file ({exc}); `run_experiment A --skip-existing` makes it again",
         lambda missing: f"not cross-validation results (no column {', '.join(missing)})",
     )
 

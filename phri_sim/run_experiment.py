@@ -177,6 +177,7 @@ def run_collection(
     the learned controllers' settings, recorded in ``run.json``."""
     name = experiment.name
     out = args.out if args.out is not None else _default_out(folder, quick)
+    file_in_the_way(out)  # a path the file system cannot hold is one line, before any file in it is looked at
     options = CollectionOptions(
         seed=args.seed,
         workers=args.workers,
@@ -337,6 +338,7 @@ def _check_online_settings(
     its summary's copy of them."""
     from phri_sim.data import read_json
 
+    file_in_the_way(out)  # a path the file system cannot hold is one line, before any file in it is looked at
     if not (args.skip_existing and (out / "trials.parquet").is_file()):
         return
     check_same_run(out, experiment, CollectionOptions(seed=args.seed, online=settings), quick)
@@ -379,7 +381,7 @@ def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Pat
     _check_online_settings(args, out, experiment, quick, models, settings)
     loaded = OnlineModels.load(models)  # fail early, with the reason and the command that makes them
     # --overwrite empties a run's folder (one with a run.json), its models/ included.
-    inside = Path(models).resolve().is_relative_to(Path(out).resolve())
+    inside = Path(models).resolve().is_relative_to((Path(out) / "models").resolve())
     if args.overwrite and inside and (Path(out) / "run.json").exists():
         raise PhriSimError(
             f"--models {models} lies inside --out {out}, which --overwrite empties (its models/ included): "

@@ -124,12 +124,15 @@ def _plain(value):
 
 def warm_up(spec: TrialSpec | None = None) -> None:
     """Compile (or load from numba's cache) the loop's kernels once, before worker processes fork: 50 ms of
-    ``spec`` (default: Experiment A's first trial) under the rule-based controller, with the default subject."""
+    ``spec`` (default: Experiment A's first trial) with the default subject, under its own controller if that
+    needs no trained model (``rule``, ``C1``), else under ``C1``."""
     if spec is None:
         from phri_sim.experiments import load_experiment
 
         spec = load_experiment("A").trials(0)[0]
-    run_trial(replace(spec, controller="rule"), SubjectParams(), max_duration_s=0.05)
+    # A controller without trained models; "C1" keeps the id of a C1-C3 trial as long as it was (ids are capped).
+    controller = spec.controller if spec.controller in ("rule", "C1") else "C1"
+    run_trial(replace(spec, controller=controller), SubjectParams(), max_duration_s=0.05)
 
 
 def _failed_summary(spec: TrialSpec, error: str) -> dict:
@@ -192,7 +195,7 @@ def _previous_run(run_json: Path) -> dict:
     if run_json.exists() and not run_json.is_file():
         raise DatasetError(f"{run_json} is not a file; --overwrite starts the run over")
     if not run_json.is_file():
-        raise DatasetError(f"{run_json} is missing; --overwrite starts the run over")
+        raise DatasetError(f"{run_json} is missing: remove the run's files, or choose another --out")
     try:
         return read_json(run_json)
     except DatasetError as exc:
@@ -239,7 +242,7 @@ _RUN_FILES = ("signals", "trials.parquet", "summary.json", "report.md", "cv_resu
 
 def _run_parts(out: Path) -> list[str]:
     """The data a run writes that lie in ``out`` (a folder with them holds a run, whether its run.json is there)."""
-    parts = [name for name in ("trials.parquet", "summary.json") if (out / name).exists()]
+    parts = [name for name in ("trials.parquet", "summary.json", "cv_results.parquet") if (out / name).exists()]
     return parts + (["signals/"] if any((out / "signals").glob("*.parquet")) else [])
 
 

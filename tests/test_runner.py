@@ -472,7 +472,7 @@ def test_a_broken_scene_fails_before_overwrite_deletes_the_run(
 def test_a_broken_drilling_scene_fails_before_overwrite_deletes(
     reference, tmp_path, capsys, monkeypatch, clear_scene_caches
 ):
-    """The spring scene is fine (the loop's warm-up uses it); the drilling board's lacks its target."""
+    """The spring scene is fine; the drilling board's lacks its target (the trials and the warm-up need it)."""
     _broken_data(tmp_path, monkeypatch, "scene_drill.xml", lambda xml: xml.replace('name="target"', 'name="aim"'))
     drill = tmp_path / "D.toml"
     drill.write_text(TINY.format(reps=1).replace('"spring"', '"drill"').replace("square_cm = 15", "square_cm = 7"))
@@ -494,11 +494,16 @@ def test_a_run_without_its_run_json_is_not_overwritten(definition, reference, tm
         err = capsys.readouterr().err
         assert "holds a run's data (trials.parquet, summary.json, signals/) but no run.json" in err, (flags, err)
         assert _files(out) == before
-    # The signals alone are a run's data too.
+    # The signals alone are a run's data too, and so are A's cross-validation results (beside another run's
+    # trials they would be reused as this run's by --skip-existing).
     for name in ("trials.parquet", "summary.json", "report.md"):
         (out / name).unlink(missing_ok=True)
     assert main([str(definition), "--out", str(out), "--no-progress", "--overwrite"]) == 2
     assert "holds a run's data (signals/) but no run.json" in capsys.readouterr().err
+    shutil.rmtree(out / "signals")
+    (out / "cv_results.parquet").write_bytes(b"A's")
+    assert main([str(definition), "--out", str(out), "--no-progress", "--skip-existing"]) == 2
+    assert "holds a run's data (cv_results.parquet) but no run.json" in capsys.readouterr().err
 
 
 def test_a_folder_without_a_run_is_used_and_what_it_holds_is_kept(definition, reference, tmp_path, capsys):
@@ -667,6 +672,24 @@ def test_quick_builds_every_scene_before_it_overwrites_anything(tmp_path, capsys
 
 
 def test_an_out_path_the_file_system_cannot_hold_is_one_line(definition, tmp_path, capsys):
-    assert main([str(definition), "--out", str(tmp_path / ("x" * 300)), "--no-progress"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "not a usable path (File name too long)" in err[0], err
+    from phri_sim import figures
+
+    for flags in ([], ["--skip-existing"]):
+        assert main([str(definition), "--out", str(tmp_path / ("x" * 300)), "--no-progress", *flags]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "not a usable path (File name too long)" in err[0], err
+    with pytest.raises(SystemExit) as exc:
+        figures.main(["--out", str(tmp_path / ("x" * 300))])
+    assert exc.value.code == 2 and "not a usable path" in capsys.readouterr().err
+
+
+def test_overwrite_removes_a_link_in_the_run_not_what_it_points_to(definition, reference, tmp_path):
+    out = tmp_path / "run"
+    _copy_run(reference, out)
+    elsewhere = tmp_path / "models_elsewhere"
+    elsewhere.mkdir()
+    (elsewhere / "detector.pt").write_bytes(b"kept")
+    (out / "models").symlink_to(elsewhere, target_is_directory=True)
+    assert main([str(definition), "--out", str(out), "--no-progress", "--workers", "1", "--overwrite"]) == 0
+    assert not (out / "models").exists() and (elsewhere / "detector.pt").read_bytes() == b"kept"
+    assert _files(out) == _files(reference)
