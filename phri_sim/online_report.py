@@ -107,7 +107,13 @@ def timing_metrics(run: Run, trial_id: str) -> dict[str, float]:
     and the mistiming those of :func:`phri_sim.metrics.maximum_threshold` and :func:`phri_sim.metrics.mistiming`
     on the true-Driving steps with an estimate (NaN when there are none).
     """
-    s = run.signals(trial_id, columns=["t", "phase", "phase_pred", "lam", "progress_est"])
+    return _timing(run.signals(trial_id, columns=_TIMING_COLUMNS))
+
+
+_TIMING_COLUMNS = ["t", "phase", "phase_pred", "lam", "progress_est"]
+
+
+def _timing(s: pd.DataFrame) -> dict[str, float]:
     detection = subtask_metrics(s.t.to_numpy(dtype=float), s.phase.to_numpy(), s.phase_pred.to_numpy())
     _, lam, est = _selected(s)
     return {
@@ -193,12 +199,14 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     if ok.empty:
         md.append("No trial completed.")
         return {"markdown": "\n".join(md), **data}
-    timing = pd.DataFrame([timing_metrics(run, trial_id) for trial_id in ok.trial_id], index=ok.index)
+    # Each trial's signals are read once, for the timing metrics and the estimator's scored steps.
+    signals = {trial_id: run.signals(trial_id, columns=_TIMING_COLUMNS) for trial_id in ok.trial_id}
+    timing = pd.DataFrame([_timing(signals[trial_id]) for trial_id in ok.trial_id], index=ok.index)
     ok[list(TIMING_METRICS)] = timing[list(TIMING_METRICS)]
     confusion = total_confusion(ok)
     accuracy = float(np.trace(confusion) / confusion.sum())
     f1 = weighted_f1_from_confusion(confusion)
-    scored = {trial_id: _scored_steps(run, trial_id) for trial_id in ok.trial_id}
+    scored = {trial_id: _selected(frame) for trial_id, frame in signals.items()}
     pairs = {trial_id: (lam, est) for trial_id, (_, lam, est) in scored.items()}
     c3 = ok[ok.controller == "C3"]
     # The estimator drives the damping only under C3 (under C1 and C2 it runs in the shadow, on Driving as the

@@ -241,20 +241,23 @@ def run_learning(args, out: Path, quick: bool) -> None:
     """Experiment A's offline stage: cross-validation of every model, then the final models in ``out/models``."""
     import time
 
-    from phri_sim.data import atomic_write_parquet, load_run
+    from phri_sim.data import atomic_write_parquet, load_run, read_cv_results
     from phri_sim.learning.crossval import CVConfig, cross_validate, fit_final_models
     from phri_sim.learning.cv_report import cv_section
     from phri_sim.learning.dataset import load_trial_arrays
+    from phri_sim.online import OnlineModels
 
     cfg = CVConfig.quick(args.seed) if quick else CVConfig(seed=args.seed)
     cv_path, models = out / "cv_results.parquet", out / "models"
     have_cv = cv_path.is_file()
     have_models = (models / "detector.json").is_file() and (models / "estimator.json").is_file()
     # --skip-existing skips what exists and can be used: a damaged file is made again, and says so.
+    reused = None
     if args.skip_existing and have_cv:
-        have_cv = _usable(cv_path, _read_cv_results, "cross-validation results", "computing them again")
+        reused = _usable(cv_path, read_cv_results, "cross-validation results", "computing them again")
+        have_cv = reused is not None
     if args.skip_existing and have_models:
-        have_models = _usable(models, _load_models, "models", "training them again")
+        have_models = _usable(models, OnlineModels.load, "models", "training them again") is not None
     if args.skip_existing and have_cv and have_models:
         print(f"Experiment A: cross-validation and models exist in {out}, skipped (--skip-existing)")
         return
@@ -263,7 +266,7 @@ def run_learning(args, out: Path, quick: bool) -> None:
     if args.skip_existing and have_cv:
         # Reused: its timings, wall time included, are those of the run that computed it, not of this load.
         previous = run.summary.get("cross_validation", {})
-        results, timings = run.cv_results, previous.get("raw_timings", [])
+        results, timings = reused, previous.get("raw_timings", [])
         cv_s = previous.get("seconds", {}).get("cv_s", float("nan"))
         print(f"Experiment A: cross-validation exists in {out}, reused (--skip-existing)")
     else:
@@ -293,26 +296,13 @@ def run_learning(args, out: Path, quick: bool) -> None:
     )
 
 
-def _read_cv_results(path: Path) -> None:
-    from phri_sim.data import read_cv_results
-
-    read_cv_results(path)
-
-
-def _load_models(models: Path) -> None:
-    from phri_sim.online import OnlineModels
-
-    OnlineModels.load(models)
-
-
-def _usable(path: Path, check, what: str, then: str) -> bool:
-    """Whether ``check(path)`` passes; if not, a line that says why and what happens ``then``."""
+def _usable(path: Path, load, what: str, then: str):
+    """``load(path)``; None, with a line that says why and what happens ``then``, when it fails."""
     try:
-        check(path)
+        return load(path)
     except PhriSimError as exc:
         print(f"Experiment A: the {what} in {path} cannot be used ({exc}); {then} (--skip-existing)")
-        return False
-    return True
+        return None
 
 
 _MODEL_NAMES = ("detector", "estimator")
@@ -464,7 +454,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.experiment == "quick":
             a, b, c = definitions
             if args.models is not None:  # B and C deploy these instead of A's: checked before A runs
-                _load_models(Path(args.models))
+                from phri_sim.online import OnlineModels
+
+                OnlineModels.load(Path(args.models))
             for d in definitions:  # C's drilling board too, before A and B are overwritten
                 check_scenes(d.trials(args.seed))
             out = run_collection(args, a, "A", True)
