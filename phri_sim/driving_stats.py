@@ -20,6 +20,7 @@ __all__ = [
     "driving_trial_stats",
     "format_calibration",
     "mean_profiles",
+    "qualitative_findings",
 ]
 
 PROFILE_POINTS = 101
@@ -198,19 +199,41 @@ def calibration_table(stats: pd.DataFrame, profiles: np.ndarray) -> tuple[pd.Dat
     return pd.DataFrame(rows), per
 
 
-def _orderings(per: pd.DataFrame) -> list[str]:
-    """Qualitative findings of the paper, checked on the per-subject table."""
+def qualitative_findings(per: pd.DataFrame) -> list[str]:
+    """The paper's qualitative findings on Experiment A's Driving (section V.D), checked on the per-subject table.
+
+    Args:
+        per: One row per subject, IoD and L_p with ``duration_s``, ``avg_speed_cms`` and ``peak_time_pct``, the
+            second table of :func:`calibration_table`. The largest IoD is the small target.
+
+    Returns:
+        One line per finding: what the virtual subjects do, beside what the paper says its subjects did. The last
+        line is the time of the peak speed, for which the paper saw "no visible pattern".
+    """
     lines = []
     small, large = per.iod.max(), per.iod.min()
     wide = per.pivot_table(index=["subject", "lp_cm"], columns="iod", values="duration_s")
     slower = bool((wide[small] > wide[large]).all())
-    lines.append(f"every subject slower on small targets at every L_p: {'yes' if slower else 'NO'}")
+    lines.append(f"every subject slower on small targets at every L_p: {'yes' if slower else 'NO'} (the paper: yes)")
     speeds = per.pivot_table(index=["subject", "iod"], columns="lp_cm", values="avg_speed_cms")
     rising = (speeds[speeds.columns.max()] > speeds[speeds.columns.min()]).mean()
-    lines.append(f"average speed higher at the largest L_p than at the smallest: {100 * rising:.0f} % of subject x IoD")
+    lines.append(
+        f"average speed higher at the largest L_p than at the smallest: {100 * rising:.0f} % of subject x IoD "
+        "(the paper: longer L_p, higher speed)"
+    )
     sp = per.pivot_table(index=["subject", "lp_cm"], columns="iod", values="avg_speed_cms")
     lower = (sp[small] < sp[large]).mean()
-    lines.append(f"average speed lower for small targets: {100 * lower:.0f} % of subject x L_p")
+    lines.append(f"average speed lower for small targets: {100 * lower:.0f} % of subject x L_p (the paper: always)")
+    peaks = per.pivot_table(index=["subject", "iod"], columns="lp_cm", values="peak_time_pct")
+    if peaks.shape[1] >= 2:
+        # A shift common to every subject would let the start of a movement tell its length; the paper saw none.
+        shift = (peaks[peaks.columns.max()] - peaks[peaks.columns.min()]).dropna()
+        if len(shift):
+            later = 100 * float((shift > 0).mean())
+            lines.append(
+                f"time of peak speed later at the largest L_p than at the smallest: {later:.0f} % of subject x IoD, "
+                f"by {shift.min():+.1f} to {shift.max():+.1f} points (the paper: no visible pattern)"
+            )
     return lines
 
 
@@ -221,7 +244,7 @@ def format_calibration(targets: pd.DataFrame, per: pd.DataFrame) -> str:
     for row in targets.itertuples():
         flag = "ok " if row.ok else "OUT"
         out.append(f"  [{flag}] {row.description:<{width}}  target {row.target:>9}  measured {row.measured:>11}")
-    out += ["", *("  " + line for line in _orderings(per)), "", "Per subject (means over trials):"]
+    out += ["", *("  " + line for line in qualitative_findings(per)), "", "Per subject (means over trials):"]
     table = per.pivot_table(
         index=["subject", "lp_cm"], columns="iod", values=["duration_s", "avg_speed_cms", "peak_time_pct"]
     )

@@ -57,7 +57,7 @@ from phri_sim.drilling import SPINDLE_SWITCH_ON
 from phri_sim.errors import DatasetError, PhriSimError
 from phri_sim.paths import file_in_the_way
 
-__all__ = ["FIGURE_NAMES", "STUDY_FIGURE_NAMES", "main", "write_figures"]
+__all__ = ["FIGURE_NAMES", "ROLE_CONTROLLERS", "STUDY_FIGURE_NAMES", "main", "write_figures"]
 
 FIGURE_NAMES: tuple[str, ...] = (
     "A_subtasks",
@@ -82,9 +82,30 @@ DPI_RANGE: tuple[int, int] = (30, 600)
 """The resolutions ``--dpi`` accepts."""
 
 
+ROLE_CONTROLLERS: dict[str, tuple[frozenset[str], str]] = {
+    "A": (frozenset({"rule"}), "Experiment A's training data (the hard-coded rule only)"),
+    "B": (frozenset({"C1", "C2", "C3"}), "Experiment B's comparison of C1, C2 and C3"),
+    "C": (frozenset({"C3"}), "Experiment C's trials under C3"),
+}
+"""What a run must hold to give each experiment's figures, whatever its name: the controllers its trials must
+include (A's: those they are limited to), and the words that say so."""
+
+
+def _role_mismatch(run: Run, role: str) -> str | None:
+    """Why ``run`` cannot give the figures of Experiment ``role``, or None if it can."""
+    needed, what = ROLE_CONTROLLERS[role]
+    controllers = set(run.trials.controller.astype(str))
+    fits = controllers <= needed if role == "A" else needed <= controllers
+    if fits:
+        return None
+    found = ", ".join(sorted(controllers)) or "none"
+    return f"its trials' controllers ({found}) are not those of {what}"
+
+
 def _load(path: Path | None, name: str, note: Callable[[str], None]) -> Run | None:
     """The run at ``path`` for the figures of Experiment ``name`` ("B (latency study)": of B), or None (noted) if it
-    cannot be read or is a run of another experiment (an A run given as ``--b`` would draw B's figures from A)."""
+    cannot be read or does not hold what they show (:data:`ROLE_CONTROLLERS`: an A run given as ``--b`` would draw
+    B's figures from A). Its experiment's name does not matter: a variant of B under another name gives B's."""
     if path is None:
         return None
     try:
@@ -92,10 +113,9 @@ def _load(path: Path | None, name: str, note: Callable[[str], None]) -> Run | No
     except DatasetError as exc:
         note(f"skipping Experiment {name}: {exc}")
         return None
-    expected = name.split()[0]
-    found = run.info.get("experiment") or "/".join(sorted(set(run.trials.experiment.astype(str))))
-    if found != expected:
-        note(f"skipping Experiment {name}: {path} holds a run of Experiment {found or 'nothing'}, not {expected}")
+    mismatch = _role_mismatch(run, name.split()[0])
+    if mismatch is not None:
+        note(f"skipping Experiment {name}: {path}: {mismatch}")
         return None
     if run.ok_trials.empty:  # its figures would be empty panels
         note(f"skipping Experiment {name}: {path} has no completed trial")
@@ -191,7 +211,7 @@ def write_figures(
 
     Args:
         a, b, c: Run directories of Experiments A, B and C; ``None`` (or a missing or unreadable run, one without a
-            completed trial, or a run of another experiment) skips its figures.
+            completed trial, or one without the controllers of :data:`ROLE_CONTROLLERS`) skips its figures.
         out: Output folder (created).
         dpi: Resolution of the PNG files.
         note: Called with a line for each thing skipped and each file written (default: print to stderr).

@@ -14,10 +14,10 @@ import numpy as np
 import pandas as pd
 
 from phri_sim.data import atomic_write_bytes, atomic_write_json, read_json
-from phri_sim.driving_stats import PROFILE_POINTS, calibration_table
+from phri_sim.driving_stats import PROFILE_POINTS, calibration_table, qualitative_findings
 from phri_sim.metrics import SUBTASK_NAMES
 
-__all__ = ["collection_summary", "render_report", "update_summary"]
+__all__ = ["collection_summary", "render_report", "rewrite_report", "update_summary"]
 
 
 def _stats(values: pd.Series) -> dict:
@@ -104,6 +104,20 @@ def update_summary(run_dir: str | Path, section: str, content: dict, header: dic
     return summary
 
 
+def rewrite_report(run_dir: str | Path) -> bool:
+    """Render ``report.md`` again from ``summary.json`` as it stands (a newer version may render more of it).
+
+    Returns:
+        Whether a report was written: not when the run has no ``summary.json``. A corrupt one is a DatasetError.
+    """
+    run_dir = Path(run_dir)
+    summary = read_json(run_dir / "summary.json")
+    if not summary:
+        return False
+    atomic_write_bytes(run_dir / "report.md", render_report(summary).encode())
+    return True
+
+
 def _fmt(x, digits: int = 3) -> str:
     if isinstance(x, float | np.floating):
         return "n/a" if not math.isfinite(x) else f"{x:.{digits}g}"
@@ -149,6 +163,9 @@ def _collection_md(c: dict) -> list[str]:
                 for r in per.itertuples()
             ]
             out += _table(["subject", "L_p [cm]", "IoD", "Driving [s]", "avg speed [cm/s]", "peak at [%]", "n"], rows)
+            if per.iod.nunique() >= 2:
+                out += ["", "The paper's findings on its subjects' Driving (section V.D), checked on this table:", ""]
+                out += [f"- {line}" for line in qualitative_findings(per)]
     tm = c.get("task_metrics", {})
     if tm:
         out += ["", "### Task metrics (median over completed trials)", ""]

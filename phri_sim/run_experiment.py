@@ -27,7 +27,7 @@ from phri_sim.errors import ConfigError, PhriSimError
 from phri_sim.experiments import ExperimentDef, load_experiment
 from phri_sim.parallel import BACKENDS, MAX_WORKERS_PER_CORE, default_workers
 from phri_sim.paths import experiments_dir, file_in_the_way
-from phri_sim.report import collection_summary, update_summary
+from phri_sim.report import collection_summary, rewrite_report, update_summary
 from phri_sim.runner import CollectionOptions, check_same_run, check_scenes, collect
 
 __all__ = ["main"]
@@ -195,6 +195,7 @@ def run_collection(
         from phri_sim.data import load_run
 
         _refuse_no_completed_trial(name, out, load_run(out).trials)
+        rewrite_report(out)  # from the stored summary: this version's report of the data that are there
     else:
         _collect_and_summarize(experiment, out, options, quick)
     if args.rerun is not None:  # from the data just collected or, with the collection skipped, those already there
@@ -359,6 +360,17 @@ def _weights_checksums(models: Path) -> dict | None:
         return None
 
 
+def _check_models_survive(args, models: Path, out: Path) -> None:
+    """Refuse ``--overwrite`` of a run in ``out`` when the models to deploy lie in ``out/models``: it would empty
+    that folder, models included, and then run every trial without them."""
+    inside = Path(models).resolve().is_relative_to((Path(out) / "models").resolve())
+    if args.overwrite and inside and (Path(out) / "run.json").exists():
+        raise PhriSimError(
+            f"--models {models} lies inside --out {out}, which --overwrite empties (its models/ included): "
+            "choose another --out, or copy the models elsewhere first"
+        )
+
+
 def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Path:
     """Experiment B or C (or a variant): the models from A online; then the report section."""
     from phri_sim.data import load_run
@@ -370,13 +382,7 @@ def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Pat
     out = args.out if args.out is not None else _default_out(folder, quick)
     _check_online_settings(args, out, experiment, quick, models, settings)
     loaded = OnlineModels.load(models)  # fail early, with the reason and the command that makes them
-    # --overwrite empties a run's folder (one with a run.json), its models/ included.
-    inside = Path(models).resolve().is_relative_to((Path(out) / "models").resolve())
-    if args.overwrite and inside and (Path(out) / "run.json").exists():
-        raise PhriSimError(
-            f"--models {models} lies inside --out {out}, which --overwrite empties (its models/ included): "
-            "choose another --out, or copy the models elsewhere first"
-        )
+    _check_models_survive(args, models, out)
     config = OnlineConfig(update_every_steps=args.update_every, latency_steps=args.latency_steps)
     factory = OnlinePolicyFactory(str(models), config)
     out = run_collection(args, experiment, folder, quick, policy_factory=factory, online=settings)
@@ -457,6 +463,8 @@ def main(argv: list[str] | None = None) -> int:
                 from phri_sim.online import OnlineModels
 
                 OnlineModels.load(Path(args.models))
+                for name in ("B", "C"):  # not found out at B's stage, after A has been overwritten
+                    _check_models_survive(args, Path(args.models), _default_out(name, True))
             for d in definitions:  # C's drilling board too, before A and B are overwritten
                 check_scenes(d.trials(args.seed))
             out = run_collection(args, a, "A", True)

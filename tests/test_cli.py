@@ -179,25 +179,35 @@ def test_calibrate_caps_its_workers_as_run_experiment_does(no_calibration, capsy
 # figures
 
 
-def _run(path, online: bool = True, signals: str = "good", experiment: str = "C"):
-    """A one-trial run directory of ``experiment``: with the detector's confusion counts (``online``, as B and C
-    have) or without (as A); its signals file ``good`` (with progress estimates), ``corrupt`` or ``missing``."""
-    trial_id = f"{experiment}-S6-L18-BR-I4-C3-r1"
-    row = {column: 0.0 for column in TRIAL_COLUMNS}
-    row |= {"trial_id": trial_id, "experiment": experiment, "subject": "S6", "corner": "BR", "controller": "C3"}
-    row |= {"status": "ok", "error": "", "hit": True, "seed": 1, "rep": 1}
-    if online:
-        row["online_confusion"] = list(np.diag([50, 40, 30, 20]).ravel())
+def _run(path, online: bool = True, signals: str = "good", experiment: str = "C", controllers: tuple | None = None):
+    """A run directory of ``experiment``, one trial per controller: with the detector's confusion counts
+    (``online``, as B and C have) or without (as A); ``controllers`` default to C3 online and A's ``rule``
+    otherwise; each trial's signals file ``good`` (with progress estimates), ``corrupt`` or ``missing``."""
+    controllers = controllers or (("C3",) if online else ("rule",))
+    rows = []
     (path / "signals").mkdir(parents=True)
-    atomic_write_parquet(pd.DataFrame([row]), path / "trials.parquet")
-    n = 200
-    lam = np.linspace(0, 1, n)
-    frame = pd.DataFrame({"t": 0.002 * np.arange(n), "phase": np.full(n, 2), "lam": lam, "progress_est": lam + 0.01})
-    if signals == "good":
-        atomic_write_parquet(frame, path / "signals" / f"{trial_id}.parquet")
-    elif signals == "corrupt":
-        (path / "signals" / f"{trial_id}.parquet").write_bytes(b"\x99 not parquet" * 100)
+    for controller in controllers:
+        trial_id = f"{experiment}-S6-L18-BR-I4-{controller}-r1"
+        row = {column: 0.0 for column in TRIAL_COLUMNS}
+        row |= {"trial_id": trial_id, "experiment": experiment, "subject": "S6", "corner": "BR"}
+        row |= {"controller": controller, "status": "ok", "error": "", "hit": True, "seed": 1, "rep": 1}
+        if online:
+            row["online_confusion"] = list(np.diag([50, 40, 30, 20]).ravel())
+        rows.append(row)
+        n = 200
+        lam = np.linspace(0, 1, n)
+        frame = pd.DataFrame(
+            {"t": 0.002 * np.arange(n), "phase": np.full(n, 2), "lam": lam, "progress_est": lam + 0.01}
+        )
+        if signals == "good":
+            atomic_write_parquet(frame, path / "signals" / f"{trial_id}.parquet")
+        elif signals == "corrupt":
+            (path / "signals" / f"{trial_id}.parquet").write_bytes(b"\x99 not parquet" * 100)
+    atomic_write_parquet(pd.DataFrame(rows), path / "trials.parquet")
     return path
+
+
+THREE = ("C1", "C2", "C3")
 
 
 def _figures(tmp_path, *argv):
@@ -234,7 +244,7 @@ def test_figures_refuses_an_out_that_is_a_file(tmp_path, capsys):
 
 def test_figures_skips_a_c_variant_that_is_not_an_online_run(tmp_path, capsys):
     c = _run(tmp_path / "C")
-    a = _run(tmp_path / "A", online=False)
+    a = _run(tmp_path / "A", online=False, controllers=("C3",))  # C3's trials, without the detector's counts
     # C's own figure is written; the variant's, asked for, is not: exit 1
     assert _figures(tmp_path, "--c", str(c), "--c-variant", str(a), "--dpi", "30") == 1
     err = capsys.readouterr().err
@@ -250,13 +260,32 @@ def test_figures_draws_no_b_figure_from_a_run_of_another_experiment(tmp_path, ca
     assert _figures(tmp_path, "--b", str(a), "--c", str(c), "--b-latencies", str(c), "--dpi", "30") == 1
     err = capsys.readouterr().err
     assert "not written, though asked for: B_latencies" in err
-    assert f"skipping Experiment B: {a} holds a run of Experiment A, not B" in err
-    assert f"skipping Experiment B (latency study): {c} holds a run of Experiment C, not B" in err
+    b_words = "are not those of Experiment B's comparison of C1, C2 and C3"
+    assert f"skipping Experiment B: {a}: its trials' controllers (rule) {b_words}" in err
+    assert f"skipping Experiment B (latency study): {c}: its trials' controllers (C3) {b_words}" in err
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["C_vs_B_cm_regression.png"]
 
 
+def test_figures_take_a_run_by_what_it_holds_not_by_its_name(tmp_path):
+    """A variant of B under another name gives B's figures; a run named A that is not A's training data does not."""
+    notes = []
+    load = figures._load  # the check every run given to figures goes through
+    assert load(_run(tmp_path / "slow", experiment="B-slow", controllers=THREE), "B", notes.append) is not None
+    assert load(_run(tmp_path / "mine", online=False, experiment="A-mine"), "A", notes.append) is not None
+    assert load(_run(tmp_path / "board", experiment="C-board"), "C (variant)", notes.append) is not None
+    assert notes == []
+    assert load(_run(tmp_path / "A", experiment="A", controllers=THREE), "A", notes.append) is None
+    assert load(_run(tmp_path / "two", experiment="B", controllers=("C1", "C3")), "B", notes.append) is None
+    assert load(_run(tmp_path / "noC3", experiment="C", controllers=("C1", "C2")), "C", notes.append) is None
+    assert [line.split(": its trials' controllers ")[1].split(")")[0] for line in notes] == [
+        "(C1, C2, C3",
+        "(C1, C3",
+        "(C1, C2",
+    ]
+
+
 def test_figures_draws_c_alone_when_b_lacks_what_its_panels_show(tmp_path, capsys):
-    b = _run(tmp_path / "B", signals="corrupt", experiment="B")
+    b = _run(tmp_path / "B", signals="corrupt", experiment="B", controllers=THREE)
     c = _run(tmp_path / "C")
     assert _figures(tmp_path, "--b", str(b), "--c", str(c), "--dpi", "30") == 0
     err = capsys.readouterr().err
@@ -286,7 +315,7 @@ def test_figures_keeps_an_existing_out_folder_when_it_writes_nothing(tmp_path, c
 
 def test_figures_fails_on_a_run_named_on_the_command_line_that_gives_no_figure(tmp_path, capsys):
     c = _run(tmp_path / "C")
-    failed = _run(tmp_path / "B", experiment="B")
+    failed = _run(tmp_path / "B", experiment="B", controllers=THREE)
     trials = pd.read_parquet(failed / "trials.parquet").assign(status="failed")
     atomic_write_parquet(trials, failed / "trials.parquet")
     for b in (tmp_path / "typo", failed):

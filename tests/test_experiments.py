@@ -5,10 +5,12 @@ from __future__ import annotations
 from dataclasses import fields, replace
 
 import numpy as np
+import pandas as pd
 import pytest
 
+from phri_sim.data import atomic_write_parquet
 from phri_sim.errors import ConfigError
-from phri_sim.experiments import load_experiment, target_diameter_m, trial_seed
+from phri_sim.experiments import TRIAL_ID_MAX_CHARS, load_experiment, target_diameter_m, trial_seed
 from phri_sim.paths import experiments_dir
 from phri_sim.subjects import SubjectParams, load_population, load_subjects
 
@@ -256,3 +258,16 @@ def test_a_trial_spec_refuses_bad_values(change, message):
     with pytest.raises(ConfigError, match=message):
         replace(spec, **change)
     replace(spec, controller="mine")  # a controller of your own is fine
+
+
+def test_the_longest_trial_id_allowed_names_its_signals_file(tmp_path):
+    """The cap is the longest id whose signals file, and its temporary name while written, the file system holds."""
+    spec = load_experiment("B").trials(run_seed=0)[0]
+    base = len(spec.trial_id) - len(spec.subject)
+    longest = replace(spec, subject="S" * (TRIAL_ID_MAX_CHARS - base))
+    assert len(longest.trial_id) == TRIAL_ID_MAX_CHARS
+    frame = pd.DataFrame({"t": [0.0]})
+    atomic_write_parquet(frame, tmp_path / f"{longest.trial_id}.parquet")  # via .NAME.parquet.XXXXXXXX.tmp
+    assert pd.read_parquet(tmp_path / f"{longest.trial_id}.parquet").equals(frame)
+    with pytest.raises(ConfigError, match=f"{TRIAL_ID_MAX_CHARS + 1} characters"):
+        replace(spec, subject="S" * (TRIAL_ID_MAX_CHARS - base + 1))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -605,3 +607,33 @@ def test_the_report_says_whether_detection_differs_between_controllers(tmp_path)
     section = online_section(_two_controller_run(tmp_path / "same", c3_wrong_steps=0), "B")
     assert section["accuracy_differs_between"] == []
     assert "no pair differs significantly" in section["markdown"]
+
+
+@pytest.mark.parametrize("stage", ["B", "C"])
+def test_quick_refuses_models_that_overwrite_would_delete_before_a_runs(stage, models_dir, tmp_path, capsys):
+    """``quick --overwrite --models runs/B-quick/models`` used to be refused only at B's stage, after A-quick had
+    been overwritten and trained again."""
+    import shutil
+
+    import phri_sim.run_experiment as cli
+
+    run = tmp_path / "runs" / f"{stage}-quick"
+    shutil.copytree(models_dir, run / "models")
+    (run / "run.json").write_text("{}")
+    reached = []
+
+    def collected(args, experiment, folder, quick, **kwargs):
+        reached.append(experiment.name)
+        raise cli.PhriSimError("stopped here")
+
+    cwd, cli_run_collection = Path.cwd(), cli.run_collection
+    os.chdir(tmp_path)
+    cli.run_collection = collected
+    try:
+        assert cli.main(["quick", "--models", str(run / "models"), "--overwrite", "--no-progress"]) == 2
+    finally:
+        cli.run_collection = cli_run_collection
+        os.chdir(cwd)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "lies inside --out" in err[0], err
+    assert reached == [] and (run / "run.json").is_file()

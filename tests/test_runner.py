@@ -285,6 +285,18 @@ def test_skip_existing_refuses_a_folder_that_holds_another_run(reference, tmp_pa
     assert _run_bytes(reference) == before
 
 
+def test_skip_existing_renders_the_report_again_from_the_stored_summary(definition, reference, tmp_path):
+    """A report rendered by an older version is brought up to date from ``summary.json``; the data stay as they
+    are."""
+    copy = tmp_path / "copy"
+    shutil.copytree(reference, copy)
+    (copy / "report.md").write_text("an older version's report")
+    before = {k: v for k, v in _run_bytes(copy).items() if k != "report.md"}
+    assert main([str(definition), "--out", str(copy), "--skip-existing", "--no-progress"]) == 0
+    assert (copy / "report.md").read_bytes() == (reference / "report.md").read_bytes()
+    assert {k: v for k, v in _run_bytes(copy).items() if k != "report.md"} == before
+
+
 def test_out_that_is_a_file_and_unreadable_run_json_are_one_line_errors(definition, reference, tmp_path, capsys):
     a_file = tmp_path / "notes.txt"
     a_file.write_text("keep me")
@@ -529,7 +541,7 @@ def test_a_run_json_that_is_a_folder_is_named_as_such(definition, tmp_path, caps
     assert "run.json is not a file; --overwrite starts the run over" in capsys.readouterr().err
 
 
-def test_a_trial_summary_that_is_not_json_is_run_again_on_resume(definition, reference, tmp_path):
+def test_a_stored_record_that_is_not_the_trials_own_is_run_again_on_resume(definition, reference, tmp_path):
     import pyarrow.parquet as pq
 
     from phri_sim.errors import DatasetError
@@ -547,6 +559,12 @@ def test_a_trial_summary_that_is_not_json_is_run_again_on_resume(definition, ref
     del record["status"]
     pq.write_table(
         pq.read_table(second).replace_schema_metadata({b"phri_sim.summary": json.dumps(record).encode()}), second
+    )
+    # Nor is a complete record, with the trial's seed, that names another trial (a file copied over it, say).
+    third = sorted((out / "signals").glob("*.parquet"))[2]
+    record = read_trial_summary(third) | {"trial_id": victim.stem}
+    pq.write_table(
+        pq.read_table(third).replace_schema_metadata({b"phri_sim.summary": json.dumps(record).encode()}), third
     )
     scalar = out / "scalar.parquet"
     pq.write_table(table.replace_schema_metadata({b"phri_sim.summary": b"[1, 2]"}), scalar)

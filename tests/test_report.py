@@ -1,0 +1,126 @@
+"""The collection report: the paper's qualitative findings on Experiment A's Driving, checked on hand-made
+per-subject tables, and the writers of summary.json and report.md."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from phri_sim.driving_stats import qualitative_findings
+from phri_sim.errors import DatasetError
+from phri_sim.report import render_report, rewrite_report, update_summary
+
+
+def _per(peak_times: dict[tuple[str, int, int], float]) -> pd.DataFrame:
+    """A per-subject table (subject, IoD, L_p) in which small targets (IoD 5) are slower and longer L_p faster."""
+    rows = []
+    for (subject, iod, lp), peak in peak_times.items():
+        rows.append(
+            {
+                "subject": subject,
+                "iod": float(iod),
+                "lp_cm": float(lp),
+                "duration_s": 4.0 + (1.0 if iod == 5 else 0.0) + lp / 100,
+                "avg_speed_cms": lp / 4 - (1.0 if iod == 5 else 0.0),
+                "peak_time_pct": peak,
+                "trials": 5,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+PEAKS = {
+    ("S1", 3, 12): 20.0,
+    ("S1", 3, 24): 30.0,  # +10
+    ("S1", 5, 12): 25.0,
+    ("S1", 5, 24): 22.0,  # -3
+    ("S2", 3, 12): 30.0,
+    ("S2", 3, 24): 31.5,  # +1.5
+    ("S2", 5, 12): 15.0,
+    ("S2", 5, 24): 15.0,  # 0: not later
+}
+
+
+def test_findings_count_subjects_whose_peak_moves_later_with_distance():
+    lines = qualitative_findings(_per(PEAKS))
+    assert lines[0] == "every subject slower on small targets at every L_p: yes (the paper: yes)"
+    assert lines[1].startswith("average speed higher at the largest L_p than at the smallest: 100 % of subject x IoD")
+    assert lines[2].startswith("average speed lower for small targets: 100 % of subject x L_p")
+    # 2 of the 4 subject x IoD rows peak later at 24 cm than at 12 cm, by -3 to +10 points.
+    assert lines[3] == (
+        "time of peak speed later at the largest L_p than at the smallest: 50 % of subject x IoD, "
+        "by -3.0 to +10.0 points (the paper: no visible pattern)"
+    )
+
+
+def test_findings_say_no_when_a_subject_is_faster_on_small_targets():
+    per = _per(PEAKS)
+    per.loc[(per.subject == "S2") & (per.iod == 5) & (per.lp_cm == 24), "duration_s"] = 1.0
+    assert qualitative_findings(per)[0].startswith("every subject slower on small targets at every L_p: NO")
+
+
+def test_one_distance_gives_no_peak_time_finding():
+    per = _per({k: v for k, v in PEAKS.items() if k[2] == 12})
+    assert not any("time of peak speed" in line for line in qualitative_findings(per))
+
+
+def test_the_report_lists_the_findings_under_the_per_subject_table():
+    per = _per(PEAKS)
+    summary = {
+        "experiment": "A",
+        "collection": {
+            "trials": {
+                "total": 8,
+                "ok": 8,
+                "failed": 0,
+                "failure_reasons": {},
+                "first_touch_inside_target": 1.0,
+                "reaims": 0,
+            },
+            "subtasks": {
+                "share": dict.fromkeys(("Idle", "Tool-Attachment", "Driving", "Contact"), 0.25),
+                "duration_s": {
+                    name: {"mean": 1.0, "sd": 0.1, "median": 1.0}
+                    for name in ("Idle", "Tool-Attachment", "Driving", "Contact")
+                },
+            },
+            "driving_calibration": [],
+            "driving_per_subject": per.to_dict(orient="records"),
+            "timing": {
+                "wall_s": 1.0,
+                "simulated_s": 1.0,
+                "real_time_factor": 1.0,
+                "real_time_factor_per_worker": 1.0,
+                "workers": 1,
+                "trials_run": 8,
+                "trials_resumed": 0,
+            },
+        },
+    }
+    report = render_report(summary)
+    table_end = report.index("| S2 | 24 | 5 |")
+    finding = report.index("- time of peak speed later at the largest L_p than at the smallest: 50 %")
+    assert table_end < finding
+
+
+@pytest.mark.parametrize("content", [b"{not json", b"[1, 2]", b"\xff\xfe"])
+def test_a_corrupt_summary_is_refused_and_kept_by_the_report_writers(content, tmp_path):
+    """Neither adding a section nor re-rendering may replace a summary it cannot read (it would lose the rest)."""
+    (tmp_path / "summary.json").write_bytes(content)
+    (tmp_path / "report.md").write_text("the old report")
+    with pytest.raises(DatasetError, match=r"summary\.json"):
+        update_summary(tmp_path, "online", {"accuracy": 0.9})
+    with pytest.raises(DatasetError, match=r"summary\.json"):
+        rewrite_report(tmp_path)
+    assert (tmp_path / "summary.json").read_bytes() == content
+    assert (tmp_path / "report.md").read_text() == "the old report"
+
+
+def test_the_report_writers_on_a_run_without_a_summary(tmp_path):
+    assert rewrite_report(tmp_path) is False and not (tmp_path / "report.md").exists()
+    summary = update_summary(tmp_path, "online", {"accuracy": 0.9}, header={"experiment": "B", "seed": 3})
+    assert summary == {"experiment": "B", "seed": 3, "online": {"accuracy": 0.9}}
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+    assert (tmp_path / "report.md").read_text().startswith("# phri_sim: Experiment B\n\nSeed 3.")
