@@ -199,6 +199,17 @@ def calibration_table(stats: pd.DataFrame, profiles: np.ndarray) -> tuple[pd.Dat
     return pd.DataFrame(rows), per
 
 
+def _pairs(per: pd.DataFrame, across: str, value: str) -> pd.DataFrame | None:
+    """``value`` at the largest and smallest ``across`` (columns ``hi``, ``lo``) for every cell of the other two
+    keys that has both, or None when ``across`` has a single value (nothing to compare)."""
+    others = [key for key in ("subject", "iod", "lp_cm") if key != across]
+    wide = per.pivot_table(index=others, columns=across, values=value)
+    if wide.shape[1] < 2:
+        return None
+    pairs = pd.DataFrame({"hi": wide[wide.columns.max()], "lo": wide[wide.columns.min()]}).dropna()
+    return pairs if len(pairs) else None
+
+
 def qualitative_findings(per: pd.DataFrame) -> list[str]:
     """The paper's qualitative findings on Experiment A's Driving (section V.D), checked on the per-subject table.
 
@@ -207,33 +218,37 @@ def qualitative_findings(per: pd.DataFrame) -> list[str]:
             second table of :func:`calibration_table`. The largest IoD is the small target.
 
     Returns:
-        One line per finding: what the virtual subjects do, beside what the paper says its subjects did. The last
-        line is the time of the peak speed, for which the paper saw "no visible pattern".
+        One line per finding the table can check (those between target sizes need two IoDs, those between distances
+        two L_p; a cell missing on one side is left out): what the virtual subjects do, beside what the paper says
+        its subjects did. The time of the peak speed is last; there the paper saw "no visible pattern".
     """
     lines = []
-    small, large = per.iod.max(), per.iod.min()
-    wide = per.pivot_table(index=["subject", "lp_cm"], columns="iod", values="duration_s")
-    slower = bool((wide[small] > wide[large]).all())
-    lines.append(f"every subject slower on small targets at every L_p: {'yes' if slower else 'NO'} (the paper: yes)")
-    speeds = per.pivot_table(index=["subject", "iod"], columns="lp_cm", values="avg_speed_cms")
-    rising = (speeds[speeds.columns.max()] > speeds[speeds.columns.min()]).mean()
-    lines.append(
-        f"average speed higher at the largest L_p than at the smallest: {100 * rising:.0f} % of subject x IoD "
-        "(the paper: longer L_p, higher speed)"
-    )
-    sp = per.pivot_table(index=["subject", "lp_cm"], columns="iod", values="avg_speed_cms")
-    lower = (sp[small] < sp[large]).mean()
-    lines.append(f"average speed lower for small targets: {100 * lower:.0f} % of subject x L_p (the paper: always)")
-    peaks = per.pivot_table(index=["subject", "iod"], columns="lp_cm", values="peak_time_pct")
-    if peaks.shape[1] >= 2:
+    durations = _pairs(per, "iod", "duration_s")  # hi: the small target (the larger IoD)
+    if durations is not None:
+        slower = bool((durations.hi > durations.lo).all())
+        lines.append(
+            f"every subject slower on small targets at every L_p: {'yes' if slower else 'NO'} (the paper: yes)"
+        )
+    speeds = _pairs(per, "lp_cm", "avg_speed_cms")
+    if speeds is not None:
+        rising = 100 * float((speeds.hi > speeds.lo).mean())
+        lines.append(
+            f"average speed higher at the largest L_p than at the smallest: {rising:.0f} % of subject x IoD "
+            "(the paper: longer L_p, higher speed)"
+        )
+    by_size = _pairs(per, "iod", "avg_speed_cms")
+    if by_size is not None:
+        lower = 100 * float((by_size.hi < by_size.lo).mean())
+        lines.append(f"average speed lower for small targets: {lower:.0f} % of subject x L_p (the paper: always)")
+    peaks = _pairs(per, "lp_cm", "peak_time_pct")
+    if peaks is not None:
         # A shift common to every subject would let the start of a movement tell its length; the paper saw none.
-        shift = (peaks[peaks.columns.max()] - peaks[peaks.columns.min()]).dropna()
-        if len(shift):
-            later = 100 * float((shift > 0).mean())
-            lines.append(
-                f"time of peak speed later at the largest L_p than at the smallest: {later:.0f} % of subject x IoD, "
-                f"by {shift.min():+.1f} to {shift.max():+.1f} points (the paper: no visible pattern)"
-            )
+        shift = peaks.hi - peaks.lo
+        later = 100 * float((shift > 0).mean())
+        lines.append(
+            f"time of peak speed later at the largest L_p than at the smallest: {later:.0f} % of subject x IoD, "
+            f"by {shift.min():+.1f} to {shift.max():+.1f} points (the paper: no visible pattern)"
+        )
     return lines
 
 

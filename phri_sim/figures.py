@@ -6,8 +6,9 @@ Usage::
 
 Each run defaults to its quick run (``runs/A-quick`` and so on, relative to the current folder), and ``--out`` to
 ``runs/figures``: the committed ``docs/figures`` are written only when asked for (a bare call after ``make run``
-overwrote them with figures of the quick runs). A run that is missing, unreadable or without a completed trial is
-skipped with a note, and so is a figure whose data the run lacks (the cross-validation figures need
+overwrote them with figures of the quick runs). A run that is missing, unreadable, without a completed trial or
+without the controllers of its experiment (:data:`ROLE_CONTROLLERS`; its name does not matter) is skipped with a
+note, and so is a figure whose data the run lacks (the cross-validation figures need
 ``cv_results.parquet``); the command fails (exit 1) when it writes nothing, or when a run named on the command line
 (``--a``, ``--b``, ``--c``, ``--b-rates``, ``--b-latencies``, ``--c-variant``) gives none of its figures. The
 figures are those of the notebooks (:mod:`phri_sim.plotting` draws them):
@@ -82,21 +83,20 @@ DPI_RANGE: tuple[int, int] = (30, 600)
 """The resolutions ``--dpi`` accepts."""
 
 
-ROLE_CONTROLLERS: dict[str, tuple[frozenset[str], str]] = {
-    "A": (frozenset({"rule"}), "Experiment A's training data (the hard-coded rule only)"),
-    "B": (frozenset({"C1", "C2", "C3"}), "Experiment B's comparison of C1, C2 and C3"),
-    "C": (frozenset({"C3"}), "Experiment C's trials under C3"),
+ROLE_CONTROLLERS: dict[str, tuple[frozenset[str], bool, str]] = {
+    "A": (frozenset({"rule"}), True, "Experiment A's training data (the hard-coded rule only)"),
+    "B": (frozenset({"C1", "C2", "C3"}), False, "Experiment B's comparison of C1, C2 and C3"),
+    "C": (frozenset({"C3"}), True, "Experiment C (C3 only)"),
 }
-"""What a run must hold to give each experiment's figures, whatever its name: the controllers its trials must
-include (A's: those they are limited to), and the words that say so."""
+"""What a run must hold to give each experiment's figures, whatever its name: the controllers of its trials, whether
+they must be exactly those (A, C) or include them (B: a variant may add its own), and the words that say so."""
 
 
 def _role_mismatch(run: Run, role: str) -> str | None:
     """Why ``run`` cannot give the figures of Experiment ``role``, or None if it can."""
-    needed, what = ROLE_CONTROLLERS[role]
+    needed, exact, what = ROLE_CONTROLLERS[role]
     controllers = set(run.trials.controller.astype(str))
-    fits = controllers <= needed if role == "A" else needed <= controllers
-    if fits:
+    if controllers == needed or (not exact and needed <= controllers):
         return None
     found = ", ".join(sorted(controllers)) or "none"
     return f"its trials' controllers ({found}) are not those of {what}"

@@ -15,6 +15,7 @@ import pandas as pd
 
 from phri_sim.data import atomic_write_bytes, atomic_write_json, read_json
 from phri_sim.driving_stats import PROFILE_POINTS, calibration_table, qualitative_findings
+from phri_sim.errors import DatasetError
 from phri_sim.metrics import SUBTASK_NAMES
 
 __all__ = ["collection_summary", "render_report", "rewrite_report", "update_summary"]
@@ -108,13 +109,25 @@ def rewrite_report(run_dir: str | Path) -> bool:
     """Render ``report.md`` again from ``summary.json`` as it stands (a newer version may render more of it).
 
     Returns:
-        Whether a report was written: not when the run has no ``summary.json``. A corrupt one is a DatasetError.
+        Whether a report was written: not when the run's summary has no collection section (a run killed before its
+        summary was written; an older report may hold more than this one would).
+
+    Raises:
+        DatasetError: ``summary.json`` is corrupt, or lacks what this version renders (an older version's); the old
+            ``report.md`` is kept.
     """
     run_dir = Path(run_dir)
-    summary = read_json(run_dir / "summary.json")
-    if not summary:
+    path = run_dir / "summary.json"
+    summary = read_json(path)
+    if "collection" not in summary:
         return False
-    atomic_write_bytes(run_dir / "report.md", render_report(summary).encode())
+    try:
+        text = render_report(summary)
+    except (KeyError, TypeError, AttributeError, ValueError) as exc:
+        raise DatasetError(
+            f"{path}: this version cannot render it ({type(exc).__name__}: {exc}); report.md is kept as it was"
+        ) from None
+    atomic_write_bytes(run_dir / "report.md", text.encode())
     return True
 
 
@@ -163,9 +176,10 @@ def _collection_md(c: dict) -> list[str]:
                 for r in per.itertuples()
             ]
             out += _table(["subject", "L_p [cm]", "IoD", "Driving [s]", "avg speed [cm/s]", "peak at [%]", "n"], rows)
-            if per.iod.nunique() >= 2:
+            findings = qualitative_findings(per)
+            if findings:
                 out += ["", "The paper's findings on its subjects' Driving (section V.D), checked on this table:", ""]
-                out += [f"- {line}" for line in qualitative_findings(per)]
+                out += [f"- {line}" for line in findings]
     tm = c.get("task_metrics", {})
     if tm:
         out += ["", "### Task metrics (median over completed trials)", ""]

@@ -23,7 +23,7 @@ import tempfile
 from pathlib import Path
 
 from phri_sim._cli import OneLineParser, names_list
-from phri_sim.errors import ConfigError, PhriSimError
+from phri_sim.errors import ConfigError, DatasetError, PhriSimError
 from phri_sim.experiments import ExperimentDef, load_experiment
 from phri_sim.parallel import BACKENDS, MAX_WORKERS_PER_CORE, default_workers
 from phri_sim.paths import experiments_dir, file_in_the_way
@@ -195,7 +195,10 @@ def run_collection(
         from phri_sim.data import load_run
 
         _refuse_no_completed_trial(name, out, load_run(out).trials)
-        rewrite_report(out)  # from the stored summary: this version's report of the data that are there
+        try:  # from the stored summary: this version's report of the data that are there
+            rewrite_report(out)
+        except DatasetError as exc:  # the data are there; only the report could not be rendered again
+            print(f"note: {exc}", file=sys.stderr)
     else:
         _collect_and_summarize(experiment, out, options, quick)
     if args.rerun is not None:  # from the data just collected or, with the collection skipped, those already there
@@ -360,14 +363,16 @@ def _weights_checksums(models: Path) -> dict | None:
         return None
 
 
-def _check_models_survive(args, models: Path, out: Path) -> None:
+def _check_models_survive(args, models: Path, out: Path, where: str = "--out") -> None:
     """Refuse ``--overwrite`` of a run in ``out`` when the models to deploy lie in ``out/models``: it would empty
-    that folder, models included, and then run every trial without them."""
+    that folder, models included, and then run every trial without them. (``quick`` checks B's and C's folders;
+    A's own models, its default, are the ones it trains again.)"""
     inside = Path(models).resolve().is_relative_to((Path(out) / "models").resolve())
     if args.overwrite and inside and (Path(out) / "run.json").exists():
+        another = "choose another --out, or copy" if where == "--out" else "copy"
         raise PhriSimError(
-            f"--models {models} lies inside --out {out}, which --overwrite empties (its models/ included): "
-            "choose another --out, or copy the models elsewhere first"
+            f"--models {models} lies inside {where} {out}, which --overwrite empties (its models/ included): "
+            f"{another} the models elsewhere first"
         )
 
 
@@ -464,7 +469,7 @@ def main(argv: list[str] | None = None) -> int:
 
                 OnlineModels.load(Path(args.models))
                 for name in ("B", "C"):  # not found out at B's stage, after A has been overwritten
-                    _check_models_survive(args, Path(args.models), _default_out(name, True))
+                    _check_models_survive(args, Path(args.models), _default_out(name, True), f"{name}'s run")
             for d in definitions:  # C's drilling board too, before A and B are overwritten
                 check_scenes(d.trials(args.seed))
             out = run_collection(args, a, "A", True)

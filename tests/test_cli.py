@@ -277,10 +277,16 @@ def test_figures_take_a_run_by_what_it_holds_not_by_its_name(tmp_path):
     assert load(_run(tmp_path / "A", experiment="A", controllers=THREE), "A", notes.append) is None
     assert load(_run(tmp_path / "two", experiment="B", controllers=("C1", "C3")), "B", notes.append) is None
     assert load(_run(tmp_path / "noC3", experiment="C", controllers=("C1", "C2")), "C", notes.append) is None
+    assert load(_run(tmp_path / "B", experiment="B", controllers=THREE), "C (variant)", notes.append) is None
+    mixed = _run(tmp_path / "mixed", online=False, experiment="A", controllers=("rule", "C1"))
+    assert load(mixed, "A", notes.append) is None
+    assert load(_run(tmp_path / "more", experiment="B", controllers=(*THREE, "mine")), "B", notes.append) is not None
     assert [line.split(": its trials' controllers ")[1].split(")")[0] for line in notes] == [
         "(C1, C2, C3",
         "(C1, C3",
         "(C1, C2",
+        "(C1, C2, C3",
+        "(C1, rule",
     ]
 
 

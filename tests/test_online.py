@@ -631,9 +631,14 @@ def test_quick_refuses_models_that_overwrite_would_delete_before_a_runs(stage, m
     cli.run_collection = collected
     try:
         assert cli.main(["quick", "--models", str(run / "models"), "--overwrite", "--no-progress"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert reached == [] and (run / "run.json").is_file()
+        # Without --overwrite nothing is deleted: the chain goes ahead (here to the stub of A's collection).
+        assert cli.main(["quick", "--models", str(run / "models"), "--no-progress"]) == 2
+        assert reached == ["A"] and "stopped here" in capsys.readouterr().err
     finally:
         cli.run_collection = cli_run_collection
         os.chdir(cwd)
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "lies inside --out" in err[0], err
-    assert reached == [] and (run / "run.json").is_file()
+    assert len(err) == 1, err
+    assert f"lies inside {stage}'s run runs/{stage}-quick, which --overwrite empties" in err[0]
+    assert err[0].endswith("copy the models elsewhere first")

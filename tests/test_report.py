@@ -61,9 +61,35 @@ def test_findings_say_no_when_a_subject_is_faster_on_small_targets():
     assert qualitative_findings(per)[0].startswith("every subject slower on small targets at every L_p: NO")
 
 
-def test_one_distance_gives_no_peak_time_finding():
-    per = _per({k: v for k, v in PEAKS.items() if k[2] == 12})
-    assert not any("time of peak speed" in line for line in qualitative_findings(per))
+def test_one_distance_or_one_size_gives_only_the_findings_it_can_check():
+    one_distance = qualitative_findings(_per({k: v for k, v in PEAKS.items() if k[2] == 12}))
+    assert [line.split(":")[0] for line in one_distance] == [
+        "every subject slower on small targets at every L_p",
+        "average speed lower for small targets",
+    ]
+    one_size = qualitative_findings(_per({k: v for k, v in PEAKS.items() if k[1] == 3}))
+    assert [line.split(":")[0] for line in one_size] == [
+        "average speed higher at the largest L_p than at the smallest",
+        "time of peak speed later at the largest L_p than at the smallest",
+    ]
+    # Both large-target rows peak later at 24 cm (+10, +1.5).
+    assert "100 % of subject x IoD, by +1.5 to +10.0 points" in one_size[1]
+
+
+def test_a_missing_cell_leaves_its_comparisons_out():
+    """S2's small target at 24 cm is missing (or NaN): the three comparisons it is in count the other cells only."""
+    for per in (
+        _per({k: v for k, v in PEAKS.items() if k != ("S2", 5, 24)}),
+        _per(PEAKS).assign(
+            peak_time_pct=lambda d: d.peak_time_pct.mask((d.subject == "S2") & (d.iod == 5) & (d.lp_cm == 24))
+        ),
+    ):
+        lines = qualitative_findings(per)
+        assert lines[0].startswith("every subject slower on small targets at every L_p: yes")
+        assert "100 % of subject x IoD" in lines[1]
+        assert "100 % of subject x L_p" in lines[2]
+        # S1 +10, S1 -3, S2 +1.5 (S2's small target has no pair): 2 of 3 later.
+        assert "67 % of subject x IoD, by -3.0 to +10.0 points" in lines[3]
 
 
 def test_the_report_lists_the_findings_under_the_per_subject_table():
@@ -124,3 +150,16 @@ def test_the_report_writers_on_a_run_without_a_summary(tmp_path):
     assert summary == {"experiment": "B", "seed": 3, "online": {"accuracy": 0.9}}
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
     assert (tmp_path / "report.md").read_text().startswith("# phri_sim: Experiment B\n\nSeed 3.")
+
+
+def test_rewrite_report_keeps_the_old_report_when_it_cannot_render_a_better_one(tmp_path):
+    report = tmp_path / "report.md"
+    report.write_text("the old report")
+    # No collection section (a run killed before its summary): nothing to render that the old report lacks.
+    (tmp_path / "summary.json").write_text(json.dumps({"experiment": "B", "seed": 0}))
+    assert rewrite_report(tmp_path) is False
+    # An older version's summary, without a field this version renders.
+    (tmp_path / "summary.json").write_text(json.dumps({"experiment": "B", "collection": {"trials": {"total": 1}}}))
+    with pytest.raises(DatasetError, match=r"this version cannot render it .*report\.md is kept as it was"):
+        rewrite_report(tmp_path)
+    assert report.read_text() == "the old report"

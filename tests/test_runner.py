@@ -285,7 +285,7 @@ def test_skip_existing_refuses_a_folder_that_holds_another_run(reference, tmp_pa
     assert _run_bytes(reference) == before
 
 
-def test_skip_existing_renders_the_report_again_from_the_stored_summary(definition, reference, tmp_path):
+def test_skip_existing_renders_the_report_again_from_the_stored_summary(definition, reference, tmp_path, capsys):
     """A report rendered by an older version is brought up to date from ``summary.json``; the data stay as they
     are."""
     copy = tmp_path / "copy"
@@ -295,6 +295,14 @@ def test_skip_existing_renders_the_report_again_from_the_stored_summary(definiti
     assert main([str(definition), "--out", str(copy), "--skip-existing", "--no-progress"]) == 0
     assert (copy / "report.md").read_bytes() == (reference / "report.md").read_bytes()
     assert {k: v for k, v in _run_bytes(copy).items() if k != "report.md"} == before
+    # A summary this version cannot render (an older version's, say) leaves the report as it was, with a note.
+    summary = json.loads((copy / "summary.json").read_text())
+    del summary["collection"]["timing"]
+    (copy / "summary.json").write_text(json.dumps(summary))
+    (copy / "report.md").write_text("an older version's report")
+    assert main([str(definition), "--out", str(copy), "--skip-existing", "--no-progress"]) == 0
+    assert "report.md is kept as it was" in capsys.readouterr().err
+    assert (copy / "report.md").read_text() == "an older version's report"
 
 
 def test_out_that_is_a_file_and_unreadable_run_json_are_one_line_errors(definition, reference, tmp_path, capsys):
