@@ -227,27 +227,31 @@ def qualitative_findings(per: pd.DataFrame) -> list[str]:
     if durations is not None:
         slower = bool((durations.hi > durations.lo).all())
         lines.append(
-            f"every subject slower on small targets at every L_p: {'yes' if slower else 'NO'} (the paper: yes)"
+            f"Driving longer on small targets, in every subject at every L_p: {'yes' if slower else 'NO'} "
+            f"({len(durations)} subject x L_p cells; the paper: yes)"
         )
     speeds = _pairs(per, "lp_cm", "avg_speed_cms")
     if speeds is not None:
         rising = 100 * float((speeds.hi > speeds.lo).mean())
         lines.append(
-            f"average speed higher at the largest L_p than at the smallest: {rising:.0f} % of subject x IoD "
-            "(the paper: longer L_p, higher speed)"
+            f"average speed higher at the largest L_p than at the smallest: {rising:.0f} % of {len(speeds)} "
+            "subject x IoD cells (the paper: longer L_p, higher speed)"
         )
     by_size = _pairs(per, "iod", "avg_speed_cms")
     if by_size is not None:
         lower = 100 * float((by_size.hi < by_size.lo).mean())
-        lines.append(f"average speed lower for small targets: {lower:.0f} % of subject x L_p (the paper: always)")
+        lines.append(
+            f"average speed lower for small targets: {lower:.0f} % of {len(by_size)} subject x L_p cells "
+            "(the paper: always)"
+        )
     peaks = _pairs(per, "lp_cm", "peak_time_pct")
     if peaks is not None:
         # A shift common to every subject would let the start of a movement tell its length; the paper saw none.
         shift = peaks.hi - peaks.lo
         later = 100 * float((shift > 0).mean())
         lines.append(
-            f"time of peak speed later at the largest L_p than at the smallest: {later:.0f} % of subject x IoD, "
-            f"by {shift.min():+.1f} to {shift.max():+.1f} points (the paper: no visible pattern)"
+            f"time of peak speed later at the largest L_p than at the smallest: {later:.0f} % of {len(shift)} "
+            f"subject x IoD cells, by {shift.min():+.1f} to {shift.max():+.1f} points (the paper: no visible pattern)"
         )
     return lines
 
@@ -259,7 +263,9 @@ def format_calibration(targets: pd.DataFrame, per: pd.DataFrame) -> str:
     for row in targets.itertuples():
         flag = "ok " if row.ok else "OUT"
         out.append(f"  [{flag}] {row.description:<{width}}  target {row.target:>9}  measured {row.measured:>11}")
-    out += ["", *("  " + line for line in qualitative_findings(per)), "", "Per subject (means over trials):"]
+    findings = qualitative_findings(per)
+    out += ["", *("  " + line for line in findings)] if findings else []
+    out += ["", "Per subject (means over trials):"]
     table = per.pivot_table(
         index=["subject", "lp_cm"], columns="iod", values=["duration_s", "avg_speed_cms", "peak_time_pct"]
     )

@@ -125,8 +125,9 @@ def rewrite_report(run_dir: str | Path) -> bool:
         text = render_report(summary)
     except (KeyError, TypeError, AttributeError, ValueError) as exc:
         raise DatasetError(
-            f"{path}: this version cannot render it ({type(exc).__name__}: {exc}); report.md is kept as it was"
-        ) from None
+            f"{path}: this version cannot render it (an older version's summary, or a bug: {type(exc).__name__}: "
+            f"{exc}); report.md is kept as it was"
+        ) from exc
     atomic_write_bytes(run_dir / "report.md", text.encode())
     return True
 

@@ -196,7 +196,10 @@ def run_collection(
 
         _refuse_no_completed_trial(name, out, load_run(out).trials)
         try:  # from the stored summary: this version's report of the data that are there
-            rewrite_report(out)
+            if not rewrite_report(out):
+                print(
+                    f"note: {out / 'summary.json'} has no collection section: report.md left as it is", file=sys.stderr
+                )
         except DatasetError as exc:  # the data are there; only the report could not be rendered again
             print(f"note: {exc}", file=sys.stderr)
     else:
@@ -363,16 +366,18 @@ def _weights_checksums(models: Path) -> dict | None:
         return None
 
 
-def _check_models_survive(args, models: Path, out: Path, where: str = "--out") -> None:
+def _check_models_survive(
+    args, models: Path, out: Path, where: str = "--out", fix: str = "choose another --out, or copy"
+) -> None:
     """Refuse ``--overwrite`` of a run in ``out`` when the models to deploy lie in ``out/models``: it would empty
-    that folder, models included, and then run every trial without them. (``quick`` checks B's and C's folders;
-    A's own models, its default, are the ones it trains again.)"""
+    that folder, models included, and then run every trial without them. ``where`` names ``out`` in the message,
+    ``fix`` starts its advice. (``quick`` checks B's and C's folders; A's own models, its default, are the ones it
+    trains again.)"""
     inside = Path(models).resolve().is_relative_to((Path(out) / "models").resolve())
     if args.overwrite and inside and (Path(out) / "run.json").exists():
-        another = "choose another --out, or copy" if where == "--out" else "copy"
         raise PhriSimError(
             f"--models {models} lies inside {where} {out}, which --overwrite empties (its models/ included): "
-            f"{another} the models elsewhere first"
+            f"{fix} the models elsewhere first"
         )
 
 
@@ -469,7 +474,7 @@ def main(argv: list[str] | None = None) -> int:
 
                 OnlineModels.load(Path(args.models))
                 for name in ("B", "C"):  # not found out at B's stage, after A has been overwritten
-                    _check_models_survive(args, Path(args.models), _default_out(name, True), f"{name}'s run")
+                    _check_models_survive(args, Path(args.models), _default_out(name, True), f"{name}'s run", "copy")
             for d in definitions:  # C's drilling board too, before A and B are overwritten
                 check_scenes(d.trials(args.seed))
             out = run_collection(args, a, "A", True)

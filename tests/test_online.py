@@ -641,4 +641,4 @@ def test_quick_refuses_models_that_overwrite_would_delete_before_a_runs(stage, m
         os.chdir(cwd)
     assert len(err) == 1, err
     assert f"lies inside {stage}'s run runs/{stage}-quick, which --overwrite empties" in err[0]
-    assert err[0].endswith("copy the models elsewhere first")
+    assert err[0].endswith("(its models/ included): copy the models elsewhere first")  # quick takes no --out

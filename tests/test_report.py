@@ -45,12 +45,14 @@ PEAKS = {
 
 def test_findings_count_subjects_whose_peak_moves_later_with_distance():
     lines = qualitative_findings(_per(PEAKS))
-    assert lines[0] == "every subject slower on small targets at every L_p: yes (the paper: yes)"
-    assert lines[1].startswith("average speed higher at the largest L_p than at the smallest: 100 % of subject x IoD")
-    assert lines[2].startswith("average speed lower for small targets: 100 % of subject x L_p")
+    assert lines[0] == (
+        "Driving longer on small targets, in every subject at every L_p: yes (4 subject x L_p cells; the paper: yes)"
+    )
+    assert lines[1].startswith("average speed higher at the largest L_p than at the smallest: 100 % of 4 subject x IoD")
+    assert lines[2].startswith("average speed lower for small targets: 100 % of 4 subject x L_p cells")
     # 2 of the 4 subject x IoD rows peak later at 24 cm than at 12 cm, by -3 to +10 points.
     assert lines[3] == (
-        "time of peak speed later at the largest L_p than at the smallest: 50 % of subject x IoD, "
+        "time of peak speed later at the largest L_p than at the smallest: 50 % of 4 subject x IoD cells, "
         "by -3.0 to +10.0 points (the paper: no visible pattern)"
     )
 
@@ -58,13 +60,13 @@ def test_findings_count_subjects_whose_peak_moves_later_with_distance():
 def test_findings_say_no_when_a_subject_is_faster_on_small_targets():
     per = _per(PEAKS)
     per.loc[(per.subject == "S2") & (per.iod == 5) & (per.lp_cm == 24), "duration_s"] = 1.0
-    assert qualitative_findings(per)[0].startswith("every subject slower on small targets at every L_p: NO")
+    assert qualitative_findings(per)[0].startswith("Driving longer on small targets, in every subject at every L_p: NO")
 
 
 def test_one_distance_or_one_size_gives_only_the_findings_it_can_check():
     one_distance = qualitative_findings(_per({k: v for k, v in PEAKS.items() if k[2] == 12}))
     assert [line.split(":")[0] for line in one_distance] == [
-        "every subject slower on small targets at every L_p",
+        "Driving longer on small targets, in every subject at every L_p",
         "average speed lower for small targets",
     ]
     one_size = qualitative_findings(_per({k: v for k, v in PEAKS.items() if k[1] == 3}))
@@ -73,7 +75,7 @@ def test_one_distance_or_one_size_gives_only_the_findings_it_can_check():
         "time of peak speed later at the largest L_p than at the smallest",
     ]
     # Both large-target rows peak later at 24 cm (+10, +1.5).
-    assert "100 % of subject x IoD, by +1.5 to +10.0 points" in one_size[1]
+    assert "100 % of 2 subject x IoD cells, by +1.5 to +10.0 points" in one_size[1]
 
 
 def test_a_missing_cell_leaves_its_comparisons_out():
@@ -85,11 +87,19 @@ def test_a_missing_cell_leaves_its_comparisons_out():
         ),
     ):
         lines = qualitative_findings(per)
-        assert lines[0].startswith("every subject slower on small targets at every L_p: yes")
-        assert "100 % of subject x IoD" in lines[1]
-        assert "100 % of subject x L_p" in lines[2]
+        assert lines[0].startswith("Driving longer on small targets, in every subject at every L_p: yes")
+        assert "100 % of" in lines[1] and "100 % of" in lines[2]
         # S1 +10, S1 -3, S2 +1.5 (S2's small target has no pair): 2 of 3 later.
-        assert "67 % of subject x IoD, by -3.0 to +10.0 points" in lines[3]
+        assert "67 % of 3 subject x IoD cells, by -3.0 to +10.0 points" in lines[3]
+
+
+def test_distances_without_a_cell_on_both_sides_give_no_distance_finding():
+    """S1 only at 12 cm, S2 only at 24 cm: two L_p, but no subject x IoD cell to compare across them."""
+    per = _per({k: v for k, v in PEAKS.items() if (k[0], k[2]) in (("S1", 12), ("S2", 24))})
+    assert [line.split(":")[0] for line in qualitative_findings(per)] == [
+        "Driving longer on small targets, in every subject at every L_p",
+        "average speed lower for small targets",
+    ]
 
 
 def test_the_report_lists_the_findings_under_the_per_subject_table():

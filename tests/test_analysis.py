@@ -1,0 +1,51 @@
+"""The analysis scripts behind figures the docs quote (``docs/analysis``) run, and refuse runs they cannot read."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+
+import phri_sim.trial
+from phri_sim.errors import PhriSimError
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "docs" / "analysis" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture
+def reach(monkeypatch):
+    # With one worker the script records the subjects in this process: put run_trial's class back afterwards.
+    monkeypatch.setattr(phri_sim.trial, "VirtualSubject", phri_sim.trial.VirtualSubject)
+    return _script("peak_time_from_reach_start")
+
+
+def test_peak_time_from_reach_start_reads_the_runs_own_trials(reach, quick_runs):
+    table = reach.reach_start_table(quick_runs["A"], workers=1, limit=2)
+    assert len(table) == 2
+    assert (table.t_move < table.t_d).all() and (table.t_d <= table.t_peak).all() and (table.t_peak <= table.t_c).all()
+    means, _ = reach.summarize(table)
+    assert all(math.isfinite(v) for v in means.to_numpy().ravel())
+    assert (means.peak_after_reach_start_s > means.peak_after_onset_s).all()
+
+
+def test_peak_time_from_reach_start_refuses_what_it_cannot_reproduce(reach, quick_runs, tmp_path, capsys):
+    with pytest.raises(PhriSimError, match="hard-coded rule"):
+        reach.reach_start_table(quick_runs["B"], workers=1, limit=1)
+    # Another seed in run.json: the trials simulated again are not the stored ones.
+    copy = tmp_path / "A"
+    shutil.copytree(quick_runs["A"], copy)
+    info = json.loads((copy / "run.json").read_text())
+    (copy / "run.json").write_text(json.dumps(info | {"seed": info["seed"] + 1}))
+    assert reach.main([str(copy), "--workers", "1", "--limit", "1"]) == 2
+    assert "differ from the stored ones" in capsys.readouterr().err
