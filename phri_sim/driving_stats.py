@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 
 __all__ = [
+    "MANY_PLOTS_PEAK_SHIFT",
     "PROFILE_POINTS",
     "TARGETS",
     "Target",
@@ -199,6 +200,12 @@ def calibration_table(stats: pd.DataFrame, profiles: np.ndarray) -> tuple[pd.Dat
     return pd.DataFrame(rows), per
 
 
+MANY_PLOTS_PEAK_SHIFT = "later in 8 of 10 cells, by about -6 to +10 points, means about +2 (large) and +5 (small)"
+"""The paper's subjects' per-subject time of peak speed at L_p 24 against 12 cm, read off ``Many_Plots.png``
+(``shared/reference``; bottom row, by eye to about a point): small targets +5, 0, +4, +8, +8; large +2, -6.5, +2, +4,
++10 (red, cyan, magenta, blue, green)."""
+
+
 def _pairs(per: pd.DataFrame, across: str, value: str) -> pd.DataFrame | None:
     """``value`` at the largest and smallest ``across`` (columns ``hi``, ``lo``) for every cell of the other two
     keys that has both, or None when ``across`` has a single value (nothing to compare)."""
@@ -220,7 +227,8 @@ def qualitative_findings(per: pd.DataFrame) -> list[str]:
     Returns:
         One line per finding the table can check (those between target sizes need two IoDs, those between distances
         two L_p; a cell missing on one side is left out): what the virtual subjects do, beside what the paper says
-        its subjects did. The time of the peak speed is last; there the paper saw "no visible pattern".
+        its subjects did. The time of the peak speed is last; there the paper saw "no visible pattern", though its
+        figure has the peak later at 24 cm in most cells (:data:`MANY_PLOTS_PEAK_SHIFT`).
     """
     lines = []
     durations = _pairs(per, "iod", "duration_s")  # hi: the small target (the larger IoD)
@@ -251,7 +259,8 @@ def qualitative_findings(per: pd.DataFrame) -> list[str]:
         later = 100 * float((shift > 0).mean())
         lines.append(
             f"time of peak speed later at the largest L_p than at the smallest: {later:.0f} % of {len(shift)} "
-            f"subject x IoD cells, by {shift.min():+.1f} to {shift.max():+.1f} points (the paper: no visible pattern)"
+            f'subject x IoD cells, by {shift.min():+.1f} to {shift.max():+.1f} points (the paper: "no visible '
+            f'pattern"; its Many_Plots.png: {MANY_PLOTS_PEAK_SHIFT})'
         )
     return lines
 

@@ -8,7 +8,7 @@ import json
 import pandas as pd
 import pytest
 
-from phri_sim.driving_stats import qualitative_findings
+from phri_sim.driving_stats import MANY_PLOTS_PEAK_SHIFT, qualitative_findings
 from phri_sim.errors import DatasetError
 from phri_sim.report import render_report, rewrite_report, update_summary
 
@@ -53,7 +53,7 @@ def test_findings_count_subjects_whose_peak_moves_later_with_distance():
     # 2 of the 4 subject x IoD rows peak later at 24 cm than at 12 cm, by -3 to +10 points.
     assert lines[3] == (
         "time of peak speed later at the largest L_p than at the smallest: 50 % of 4 subject x IoD cells, "
-        "by -3.0 to +10.0 points (the paper: no visible pattern)"
+        f'by -3.0 to +10.0 points (the paper: "no visible pattern"; its Many_Plots.png: {MANY_PLOTS_PEAK_SHIFT})'
     )
 
 
