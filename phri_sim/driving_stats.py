@@ -71,6 +71,12 @@ TARGETS: tuple[Target, ...] = (
 )
 
 
+MANY_PLOTS_PEAK_SHIFT = "later in 8 of 10 cells, by about -6 to +10 points, means about +2 (large) and +5 (small)"
+"""The paper's subjects' per-subject time of peak speed at L_p 24 against 12 cm, read off ``Many_Plots.png``
+(``shared/reference``; bottom row, by eye to about a point): small targets +5, 0, +4, +8, +8; large +2, -6.5, +2, +4,
++10 (red, cyan, magenta, blue, green)."""
+
+
 def driving_trial_stats(signals: pd.DataFrame, t_d: float, t_c: float) -> tuple[dict, np.ndarray]:
     """Per-trial Driving statistics and the time-normalized speed profile [m/s].
 
@@ -198,12 +204,6 @@ def calibration_table(stats: pd.DataFrame, profiles: np.ndarray) -> tuple[pd.Dat
             }
         )
     return pd.DataFrame(rows), per
-
-
-MANY_PLOTS_PEAK_SHIFT = "later in 8 of 10 cells, by about -6 to +10 points, means about +2 (large) and +5 (small)"
-"""The paper's subjects' per-subject time of peak speed at L_p 24 against 12 cm, read off ``Many_Plots.png``
-(``shared/reference``; bottom row, by eye to about a point): small targets +5, 0, +4, +8, +8; large +2, -6.5, +2, +4,
-+10 (red, cyan, magenta, blue, green)."""
 
 
 def _pairs(per: pd.DataFrame, across: str, value: str) -> pd.DataFrame | None:
