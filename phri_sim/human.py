@@ -417,7 +417,9 @@ class VirtualSubject:
         axis = travel / dist if dist > 1e-6 else n_hat
         e1, e2 = _perpendicular_basis(axis)
         # Primary movement.
-        decay_mean = p.profile_decay + p.profile_decay_per_bit * (self.task.iod - 3.0)
+        decay_mean = (
+            p.profile_decay + p.profile_decay_per_bit * (self.task.iod - 3.0) + p.profile_decay_per_m * (dist - 0.2)
+        )
         rise = float(np.clip(rng.normal(p.profile_rise, p.profile_sd), 1.5, 5.0))
         decay = float(np.clip(rng.normal(decay_mean, p.profile_sd), rise, 8.0))
         if corrections == 0:

@@ -6,8 +6,10 @@ import importlib.util
 import json
 import math
 import shutil
+import sys
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 import phri_sim.trial
@@ -19,6 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def _script(name: str):
     spec = importlib.util.spec_from_file_location(name, ROOT / "docs" / "analysis" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
@@ -49,3 +52,26 @@ def test_peak_time_from_reach_start_refuses_what_it_cannot_reproduce(reach, quic
     (copy / "run.json").write_text(json.dumps(info | {"seed": info["seed"] + 1}))
     assert reach.main([str(copy), "--workers", "1", "--limit", "1"]) == 2
     assert "differ from the stored ones" in capsys.readouterr().err
+
+
+def test_readme_numbers_recomputes_what_the_reports_store(quick_runs, capsys):
+    numbers = _script("readme_numbers")
+    assert numbers.main(["--a", str(quick_runs["A"]), "--b", str(quick_runs["B"]), "--c", str(quick_runs["C"])]) == 0
+    captured = capsys.readouterr()
+    out = captured.out
+    assert captured.err == ""
+    # The tool speed at Contact it reads off the signals is the one each trial's summary stores.
+    b = pd.read_parquet(quick_runs["B"] / "trials.parquet")
+    for controller in ("C1", "C2", "C3"):
+        stored = 1000 * b[(b.controller == controller) & (b.status == "ok")].contact_speed_mps.median()
+        label = f"B-quick, {controller}: tool speed ||v|| at the first Contact sample, median [mm/s]"
+        assert f"{label}: {stored:.1f}" in out
+    a = pd.read_parquet(quick_runs["A"] / "trials.parquet")
+    assert f"path length / straight distance in Driving: {a.path_ratio.median():.3f}" in out
+    assert "== What falls short: drilling (C) ==" in out
+
+
+def test_readme_numbers_refuses_a_run_in_the_wrong_role(quick_runs, capsys):
+    numbers = _script("readme_numbers")
+    assert numbers.main(["--b", str(quick_runs["A"])]) == 2
+    assert "are not those of B" in capsys.readouterr().err

@@ -201,3 +201,40 @@ def test_the_planned_target_moves_at_the_speed_it_asks_for_while_lining_up():
     moved_m, fed_m = along_m[-1] - along_m[0], float(np.sum(feed_mps[1:]) * 0.002)
     assert fed_m > 1e-4, fed_m  # the clock does run: the test measures something
     assert moved_m == pytest.approx(fed_m, rel=0.1), (moved_m, fed_m)
+
+
+@pytest.mark.parametrize("decay_per_m", [0.0, 16.0])
+def test_a_longer_reach_peaks_earlier_in_its_course_by_profile_decay_per_m(decay_per_m):
+    # The primary movement's decay exponent b grows by profile_decay_per_m per metre beyond 0.2 m, so a long reach
+    # peaks earlier in its course than a short one; at 0 both have the same shape. (Without it the peak's share of
+    # Driving grew with L_p two to three times as much as in the paper's subjects: operators/README.md.)
+    from phri_sim.human import TaskGeometry, TrialContext, VirtualSubject
+
+    subject = dataclasses.replace(
+        SUBJECTS["S3"],
+        profile_sd=0.0,
+        profile_decay_per_m=decay_per_m,
+        approach_speed_large_mps=0.002,
+        approach_speed_small_mps=0.002,
+        curvature=0.0,
+    )
+    centre = np.array([0.68, 0.0, 0.4])
+    task = TaskGeometry(home_m=(0.5, 0.0, 0.4), target_center_m=tuple(centre), target_diameter_m=0.02, iod=3.0)
+    peak_share = {}
+    for distance_m in (0.12, 0.2, 0.3):
+        human = VirtualSubject(subject, task, TrialContext(), np.random.default_rng(0))
+        start = centre - np.array([0.0, distance_m, 0.0])  # across the normal: the slow approach adds no speed
+        plan = human._make_plan(0.0, start, 4.0, 0, centre)
+        speed = np.linalg.norm(plan.vel, axis=1)
+        peak_share[distance_m] = float(np.argmax(speed)) * human.dt / 4.0
+    b_short = subject.profile_decay + decay_per_m * (0.12 - 0.2)
+    b_long = subject.profile_decay + decay_per_m * (0.3 - 0.2)
+    a = subject.profile_rise
+    # Without corrections the primary spans 95 % of the plan and peaks at (a-1)/(a+b-2) of it, b no lower than a.
+    expected = {d: 0.95 * (a - 1) / (a + max(b, a) - 2) for d, b in ((0.12, b_short), (0.3, b_long))}
+    assert peak_share[0.12] == pytest.approx(expected[0.12], abs=0.01), peak_share
+    assert peak_share[0.3] == pytest.approx(expected[0.3], abs=0.01), peak_share
+    if decay_per_m:
+        assert peak_share[0.3] < peak_share[0.2] - 0.03 and peak_share[0.2] <= peak_share[0.12], peak_share
+    else:
+        assert peak_share[0.3] == pytest.approx(peak_share[0.12], abs=0.005), peak_share

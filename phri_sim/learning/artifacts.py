@@ -23,7 +23,7 @@ from phri_sim._version import __version__
 from phri_sim.data import atomic_write_bytes, atomic_write_json
 from phri_sim.errors import ConfigError, ModelFileError
 from phri_sim.learning.features import Normalizer, WindowSpec
-from phri_sim.learning.nets import ARCHITECTURES, _build, build_network
+from phri_sim.learning.nets import ARCHITECTURES, build_network, parameter_shapes
 
 __all__ = ["LoadedModel", "load_model", "save_model"]
 
@@ -169,10 +169,8 @@ def load_model(
         # KeyError, AssertionError...); with weights_only nothing from the file ran, so each means a corrupt file.
         raise ModelFileError(f"{weights_path} is not a readable weights file ({_reason(exc)}); {_HINT}") from exc
     try:
-        # The shapes first, on the meta device: sizes in the metadata that the weights do not have must fail
-        # before they allocate (a hidden size of 20000 takes gigabytes).
-        with torch.device("meta"):
-            expected_shapes = {k: tuple(v.shape) for k, v in _build(arch).state_dict().items()}
+        # The shapes first: sizes in the metadata that the weights do not have must fail before they allocate.
+        expected_shapes = parameter_shapes(arch)
         stored_shapes = {k: tuple(getattr(v, "shape", ())) for k, v in state.items()} if isinstance(state, dict) else {}
         if stored_shapes != expected_shapes:
             raise ValueError("the weights' tensors do not have the shapes of the architecture in the metadata")

@@ -13,7 +13,7 @@ from torch import nn
 
 from phri_sim.errors import ConfigError
 
-__all__ = ["ARCHITECTURES", "build_network"]
+__all__ = ["ARCHITECTURES", "build_network", "parameter_shapes"]
 
 ARCHITECTURES: dict[str, dict] = {
     "lstm": {"hidden": 32, "head": 32},
@@ -103,6 +103,16 @@ def build_network(arch: dict) -> nn.Module:
     Weights are initialized with :func:`keras_init` (seed torch first for reproducible weights).
     """
     return keras_init(_build(arch))
+
+
+def parameter_shapes(arch: dict) -> dict[str, tuple[int, ...]]:
+    """The shape of every tensor in the state dict of the network ``arch`` describes, built on the meta device.
+
+    Nothing is allocated, so a file's metadata can be checked against its weights before a network of the sizes it
+    names is built (a hidden size of 20000 would take gigabytes).
+    """
+    with torch.device("meta"):
+        return {k: tuple(v.shape) for k, v in _build(arch).state_dict().items()}
 
 
 def _build(arch: dict) -> nn.Module:

@@ -47,6 +47,10 @@ class SubjectParams:
             never the shorter part): a subject whose mean b lies below its a (S4 at IoD 3) moves with a symmetric
             primary profile in most of those trials.
         profile_decay_per_bit: Increase of b per bit of IoD (small targets: earlier peak, longer deceleration).
+        profile_decay_per_m: Increase of b per metre of the primary movement's straight distance (from the start of
+            the reach to where the slow final approach takes over) beyond 0.2 m: a longer reach peaks earlier in its
+            course. Without it the peak's share of Driving grew with L_p two to three times as much as in the
+            paper's subjects (operators/README.md). Negative below 0.2 m; b stays no lower than a.
         profile_sd: Trial-to-trial standard deviation of both exponents.
         primary_fraction: Share of the distance to the approach point covered by the primary movement.
         primary_time_fraction: Share of the planned duration taken by the primary movement when corrective
@@ -108,11 +112,12 @@ class SubjectParams:
     miss_perception_s: float = 0.35
     duration_base_s: float = 4.2
     duration_per_bit_s: float = 0.8
-    duration_per_m_s: float = 10.0
+    duration_per_m_s: float = 13.0
     duration_cv: float = 0.12
     profile_rise: float = 2.6
     profile_decay: float = 3.3
     profile_decay_per_bit: float = 0.0
+    profile_decay_per_m: float = 16.0
     profile_sd: float = 0.2
     primary_fraction: float = 0.88
     primary_time_fraction: float = 0.8
@@ -198,6 +203,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "profile_rise": (1.5, 5.0),
     "profile_decay": (1.5, 8.0),
     "profile_decay_per_bit": (0.0, 3.0),
+    "profile_decay_per_m": (0.0, 60.0),
     "profile_sd": (0.0, 1.0),
     "primary_fraction": (0.5, 1.0),
     "primary_time_fraction": (0.3, 1.0),
