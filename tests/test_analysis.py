@@ -67,6 +67,7 @@ def test_readme_numbers_recomputes_what_the_reports_store(quick_runs, capsys):
         label = f"B-quick, {controller}: tool speed ||v|| at the first Contact sample, median [mm/s]"
         assert f"{label}: {stored:.1f}" in out
     a = pd.read_parquet(quick_runs["A"] / "trials.parquet")
+    a = a[a.status == "ok"]  # the script reads the completed trials
     assert f"path length / straight distance in Driving: {a.path_ratio.median():.3f}" in out
     assert "== What falls short: drilling (C) ==" in out
 

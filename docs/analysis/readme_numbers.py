@@ -58,6 +58,7 @@ import pandas as pd
 from phri_sim.admittance import DampingLevels
 from phri_sim.data import Run, load_run
 from phri_sim.errors import ConfigError, PhriSimError
+from phri_sim.figures import ROLE_CONTROLLERS
 from phri_sim.human import TaskGeometry
 from phri_sim.metrics import maximum_threshold, oscillation_spectrogram
 from phri_sim.online_report import total_confusion
@@ -72,7 +73,6 @@ DRILLING_DEPTH_M = 0.0005  # "the steps past 0.5 mm of depth"
 ERROR_BINS = [0.1, 0.2, 0.3, 0.4, 0.5]  # lambda bins of the estimate's mean error at the rates
 SIGNALS = ["t", "phase", "b", "vx", "vy", "vz", "fh_x", "fh_y", "fh_z", "fenv_x", "fenv_y", "fenv_z", "depth", "lam"]
 SIGNALS += ["phase_pred", "progress_est"]  # the online runs' columns
-ROLES = {"A": ({"rule"}, True), "B": ({"C1", "C2", "C3"}, False), "C": ({"C3"}, True)}  # controllers; exactly those?
 
 
 # -- reading the runs --------------------------------------------------------------------------------------------------
@@ -112,7 +112,7 @@ def load(path: Path, role: str) -> Run:
         PhriSimError: It is not a finished run, or its controllers are not those of the role.
     """
     run = load_run(path)
-    needed, exact = ROLES[role]
+    needed, exact, _ = ROLE_CONTROLLERS[role]  # the figures' roles: the same runs give the same README paragraphs
     found = set(run.trials.controller.astype(str))
     if not (found == needed if exact else needed <= found):
         raise PhriSimError(f"{path}: its trials' controllers ({', '.join(sorted(found))}) are not those of {role}")
