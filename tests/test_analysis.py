@@ -9,6 +9,7 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -76,3 +77,55 @@ def test_readme_numbers_refuses_a_run_in_the_wrong_role(quick_runs, capsys):
     numbers = _script("readme_numbers")
     assert numbers.main(["--b", str(quick_runs["A"])]) == 2
     assert "are not those of B" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def amplitude_study(quick_runs, tmp_path_factory):
+    study = _script("estimator_training_study")
+    out = tmp_path_factory.mktemp("amplitude")
+    baseline, results = study.study_results(quick_runs["A"], out, 1.3, ["lp"], workers=2)
+    return study, out, baseline, results
+
+
+def test_estimator_training_study_compares_with_the_runs_own_folds(amplitude_study, quick_runs, capsys):
+    study, out, baseline, results = amplitude_study
+    assert set(results.category) == {"lp"} and (out / "cv_results.parquet").is_file()
+    table = study.compare(baseline, results)
+    cnn = baseline[(baseline.model == "CNN-x") & (baseline.category == "lp") & (baseline.metric == "r2")]
+    assert table.loc[("CNN-x", "lp", "all"), "r2_run"] == pytest.approx(cnn.value.median())
+    # The augmentation changes the trained estimators and nothing the windows do not feed.
+    changed = table.xs("all", level="fold").r2_change
+    assert (changed.loc[["CNN-x", "LSTM-x", "CNN-t", "LSTM-t"]] != 0).all()
+    for model in ("DTW-t", "MJ-x"):
+        a = baseline[baseline.model == model].value.to_numpy()
+        b = results[results.model == model].value.to_numpy()
+        np.testing.assert_allclose(a, b)
+    # Called again, it reuses what it wrote and prints the comparison.
+    assert study.main([str(quick_runs["A"]), "--out", str(out), "--categories", "lp"]) == 0
+    printed = capsys.readouterr().out
+    assert "reusing" in printed and "CNN-x, lp folds, study: R^2" in printed
+    assert (out / "comparison.csv").is_file()
+
+
+def test_estimator_training_study_refuses_an_uncontrolled_comparison(amplitude_study, quick_runs, tmp_path, capsys):
+    study, out, _, _ = amplitude_study
+    # Detectors that differ from the run's: another version of the code made the run.
+    copy = tmp_path / "A"
+    shutil.copytree(quick_runs["A"], copy)
+    cv = pd.read_parquet(copy / "cv_results.parquet")
+    cv.loc[cv.task == "subtask", "value"] += 0.01
+    cv.to_parquet(copy / "cv_results.parquet")
+    copy_out = tmp_path / "study"
+    shutil.copytree(out, copy_out)
+    record = json.loads((copy_out / "study.json").read_text())
+    (copy_out / "study.json").write_text(json.dumps(record | {"run": str(copy.resolve())}))
+    assert study.main([str(copy), "--out", str(copy_out), "--categories", "lp"]) == 2
+    assert "differ from the run's" in capsys.readouterr().err
+    assert study.main([str(quick_runs["B"]), "--out", str(tmp_path / "b")]) == 2
+    assert "no cross-validation settings" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
+    # A study with other settings in OUT is not reused as if it were this one, nor overwritten.
+    before = (out / "cv_results.parquet").read_bytes()
+    assert study.main([str(quick_runs["A"]), "--out", str(out), "--categories", "lp", "--amplitude", "1.5"]) == 2
+    assert "other settings" in capsys.readouterr().err
+    assert (out / "cv_results.parquet").read_bytes() == before

@@ -14,6 +14,14 @@ on the rest (normalization included) and evaluates it on every held-out trial:
 Training windows are drawn at random steps of the training trials (``detector_windows`` and ``estimator_windows``
 per fold, seeded): windows one step apart overlap by 98-99 %, so all of them would add computing time, not
 information. Folds run in parallel; each is seeded by the run's seed and its identity only.
+
+Optionally (``estimator_amplitude_augmentation`` > 1; off by default, as the paper's Table III has none), each
+training window of the trained estimators (LSTM, CNN, GPR) is scaled in amplitude before normalization, ||V|| and ||A||
+by one factor drawn log-uniformly in [1/a, a] per window: the same movement made over a longer or a shorter path in the
+same time, whose progress is the same. It is meant for the folds that extrapolate (a held-out L_p or IoD outside the
+training range); ``docs/analysis/estimator_training_study.py`` measures what it does (the README gives the figures:
+it helps a held-out distance, not a held-out target size). The factors come from a generator of their own, so the
+windows, the detectors and the evaluation are those of the run without it.
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ import torch
 from phri_sim.errors import ConfigError
 from phri_sim.learning.baselines import DTWEstimator, GPREstimator, MinimumJerkEstimator
 from phri_sim.learning.dataset import TrialArrays
-from phri_sim.learning.features import DETECTOR_WINDOW, ESTIMATOR_WINDOW, Normalizer, windows
+from phri_sim.learning.features import DETECTOR_WINDOW, ESTIMATOR_WINDOW, Normalizer, window_indices, windows
 from phri_sim.learning.nets import architecture, build_network
 from phri_sim.learning.training import DETECTOR_TRAINING, ESTIMATOR_TRAINING, predict, train
 from phri_sim.metrics import SUBTASK_NAMES, progress_metrics, subtask_metrics
@@ -44,6 +52,7 @@ DETECTORS = ("LSTM", "CNN", "MLP")
 ESTIMATOR_NETS = ("LSTM", "CNN")
 TARGETS = {"tau": "t", "lambda": "x"}  # suffixes of the paper's figures
 _KIND = {"LSTM": "lstm", "CNN": "cnn", "MLP": "mlp"}
+AMPLITUDE_AUGMENTATION_MAX = 3.0
 
 
 @dataclass(frozen=True)
@@ -60,8 +69,16 @@ class CVConfig:
     final_window_factor: float = 2.0
     seed: int = 0
     categories: tuple[str, ...] = CATEGORIES
+    estimator_amplitude_augmentation: float = 1.0
+    """Largest amplitude factor a of the estimators' training windows (1: none); see the module docstring."""
 
     def __post_init__(self) -> None:
+        a = self.estimator_amplitude_augmentation
+        if isinstance(a, bool) or not isinstance(a, int | float) or not (1.0 <= a <= AMPLITUDE_AUGMENTATION_MAX):
+            raise ConfigError(
+                f"estimator_amplitude_augmentation must be a number in [1, {AMPLITUDE_AUGMENTATION_MAX:g}] "
+                f"(1: none), not {a!r}"
+            )
         unknown = set(self.categories) - set(CATEGORIES)
         if unknown:
             raise ConfigError(f"unknown CV categories {sorted(unknown)}; expected some of {CATEGORIES}")
@@ -106,7 +123,14 @@ def _share_trials(trials: list[TrialArrays]) -> None:
     _TRIALS = trials
 
 
-def _training_sets(train_idx: np.ndarray, n_det: int, n_est: int, rng: np.random.Generator) -> dict:
+def _training_sets(
+    train_idx: np.ndarray,
+    n_det: int,
+    n_est: int,
+    rng: np.random.Generator,
+    amplitude: float = 1.0,
+    amplitude_rng: np.random.Generator | None = None,
+) -> dict:
     trials = [_TRIALS[i] for i in train_idx]
     det_norm = Normalizer.fit(np.vstack([t.detector[::10] for t in trials]))
     est_norm = Normalizer.fit(np.vstack([t.estimator[t.start : t.stop : 5] for t in trials]))
@@ -119,7 +143,10 @@ def _training_sets(train_idx: np.ndarray, n_det: int, n_est: int, rng: np.random
         yd.append(t.phase[ends])
         gd.append(np.full(per_det, g))
         ends = rng.integers(t.start, t.stop, per_est)
-        xe.append(windows(est_norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start))
+        if amplitude > 1.0:
+            xe.append(_scaled_estimator_windows(t, ends, est_norm, amplitude, amplitude_rng))
+        else:
+            xe.append(windows(est_norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start))
         ye_tau.append(t.tau[ends])
         ye_lam.append(t.lam[ends])
         ge.append(np.full(per_est, g))
@@ -135,6 +162,18 @@ def _training_sets(train_idx: np.ndarray, n_det: int, n_est: int, rng: np.random
         "ge": np.concatenate(ge),
         "dtw_sequences": [est_norm(t.estimator[t.start : t.stop]) for t in trials],
     }
+
+
+def _scaled_estimator_windows(
+    t: TrialArrays, ends: np.ndarray, norm: Normalizer, amplitude: float, rng: np.random.Generator
+) -> np.ndarray:
+    """Estimator windows ending at ``ends``, each scaled by a factor log-uniform in [1/amplitude, amplitude] before
+    normalization; samples before the onset of Driving keep the padding value 0 (see :mod:`.features`)."""
+    raw = windows(t.estimator, ends, ESTIMATOR_WINDOW, t.start)
+    factor = np.exp(rng.uniform(-math.log(amplitude), math.log(amplitude), len(ends))).astype(np.float32)
+    out = norm(raw * factor[:, None, None])
+    out[window_indices(ends, ESTIMATOR_WINDOW) < t.start] = 0.0
+    return out
 
 
 def _train_net(name: str, task: str, x, y, groups, cfg: CVConfig, seed: int) -> tuple[torch.nn.Module, dict]:
@@ -169,7 +208,14 @@ def _fold_job(job: tuple) -> tuple[list[dict], dict]:
     rng = np.random.default_rng(fold_seed)
     test = set(test_idx.tolist())
     train_idx = np.array([i for i in range(len(_TRIALS)) if i not in test])
-    data = _training_sets(train_idx, cfg.detector_windows, cfg.estimator_windows, rng)
+    data = _training_sets(
+        train_idx,
+        cfg.detector_windows,
+        cfg.estimator_windows,
+        rng,
+        cfg.estimator_amplitude_augmentation,
+        np.random.default_rng(_seed(cfg.seed, category, value, "amplitude")),
+    )
     timing: dict = {}
     nets = {}
     for k, name in enumerate(DETECTORS):
@@ -341,7 +387,14 @@ def _final_job(job) -> tuple[str, dict]:
     seed = _seed(cfg.seed, "final", which)
     rng = np.random.default_rng(seed)
     f = cfg.final_window_factor
-    data = _training_sets(np.arange(len(_TRIALS)), int(f * cfg.detector_windows), int(f * cfg.estimator_windows), rng)
+    data = _training_sets(
+        np.arange(len(_TRIALS)),
+        int(f * cfg.detector_windows),
+        int(f * cfg.estimator_windows),
+        rng,
+        cfg.estimator_amplitude_augmentation,
+        np.random.default_rng(_seed(seed, "amplitude")),
+    )
     info = {"trials": len(_TRIALS), "run": run_info}
     # The deployed pair: the LSTM subtask detector and the CNN trajectory-progress estimator.
     if which == "detector":
@@ -351,6 +404,7 @@ def _final_job(job) -> tuple[str, dict]:
         kind, task, target, x, y, groups = "CNN", "progress", "lambda", data["xe"], data["lambda"], data["ge"]
         window, norm, classes, training = ESTIMATOR_WINDOW, data["est_norm"], None, ESTIMATOR_TRAINING
     net, record = _train_net(kind, task, x, y, groups, cfg, seed)
+    augmentation = {"amplitude_augmentation": cfg.estimator_amplitude_augmentation} if which == "estimator" else {}
     save_model(
         folder,
         which,
@@ -361,7 +415,7 @@ def _final_job(job) -> tuple[str, dict]:
         normalizer=norm,
         arch=record["arch"],
         classes=classes,
-        training={**record, "config": asdict(training) | {"epochs": cfg.epochs}},
+        training={**record, "config": asdict(training) | {"epochs": cfg.epochs} | augmentation},
         data=info,
     )
     return which, record

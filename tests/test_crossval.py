@@ -1,0 +1,90 @@
+"""The cross-validation's training sets: the optional amplitude augmentation of the estimators' windows."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import phri_sim.learning.crossval as crossval
+from phri_sim.data import load_run
+from phri_sim.errors import ConfigError
+from phri_sim.learning.crossval import CVConfig
+from phri_sim.learning.dataset import load_trial_arrays
+from phri_sim.learning.features import ESTIMATOR_WINDOW, window_indices, windows
+
+
+@pytest.mark.parametrize("value", [0.5, 0.99, 3.5, math.nan, True, "1.3", None])
+def test_amplitude_augmentation_out_of_range_is_refused(value):
+    with pytest.raises(ConfigError, match="estimator_amplitude_augmentation"):
+        CVConfig(estimator_amplitude_augmentation=value)
+
+
+def test_amplitude_augmentation_defaults_to_none():
+    assert CVConfig().estimator_amplitude_augmentation == 1.0
+    assert CVConfig.quick().estimator_amplitude_augmentation == 1.0
+    assert CVConfig(estimator_amplitude_augmentation=3).estimator_amplitude_augmentation == 3
+
+
+@pytest.fixture(scope="module")
+def trials(quick_runs):
+    return load_trial_arrays(load_run(quick_runs["A"]))
+
+
+def _sets(trials, amplitude):
+    crossval._share_trials(trials)
+    try:
+        idx = np.arange(len(trials))
+        return crossval._training_sets(
+            idx, 400, 300, np.random.default_rng(7), amplitude, np.random.default_rng(8) if amplitude > 1 else None
+        )
+    finally:
+        crossval._share_trials([])
+
+
+def test_amplitude_augmentation_scales_each_estimator_window_by_one_factor(trials):
+    plain, scaled = _sets(trials, 1.0), _sets(trials, 1.5)
+    # The same windows at the same steps: detectors, targets and normalization are untouched.
+    for key in ("xd", "yd", "gd", "tau", "lambda", "ge"):
+        np.testing.assert_array_equal(plain[key], scaled[key])
+    assert plain["est_norm"] == scaled["est_norm"]
+    mean, std = (np.asarray(v, dtype=np.float64) for v in (plain["est_norm"].mean, plain["est_norm"].std))
+    padded = plain["xe"] == 0.0
+    np.testing.assert_array_equal(scaled["xe"][padded], 0.0)
+    raw_plain = plain["xe"].astype(np.float64) * std + mean
+    raw_scaled = scaled["xe"].astype(np.float64) * std + mean
+    factors = []
+    for w in range(len(raw_plain)):
+        real = ~padded[w].any(axis=1) & (raw_plain[w] > 1e-3).all(axis=1)  # skip samples too small for a ratio
+        ratio = raw_scaled[w][real] / raw_plain[w][real]
+        if ratio.size:
+            np.testing.assert_allclose(ratio, ratio.flat[0], rtol=2e-3)  # one factor for the window and both features
+            factors.append(ratio.flat[0])
+    factors = np.asarray(factors)
+    assert len(factors) > 0.9 * len(raw_plain)
+    assert factors.min() >= 1 / 1.5 - 1e-3 and factors.max() <= 1.5 + 1e-3
+    # Log-uniform: about as many windows scaled up as down, and the factors spread over the range.
+    assert 0.35 < np.mean(factors > 1.0) < 0.65
+    assert factors.min() < 0.75 and factors.max() > 1.35
+
+
+def test_scaled_windows_against_an_independent_construction(trials):
+    t = trials[0]
+    ends = np.array([t.start, t.start + 40, t.stop - 1])
+    norm = crossval.Normalizer.fit(t.estimator[t.start : t.stop])
+    got = crossval._scaled_estimator_windows(t, ends, norm, 2.0, np.random.default_rng(3))
+    factor = np.exp(np.random.default_rng(3).uniform(-math.log(2.0), math.log(2.0), len(ends)))
+    idx = window_indices(ends, ESTIMATOR_WINDOW)
+    for k in range(len(ends)):
+        for j, i in enumerate(idx[k]):
+            expected = (
+                np.zeros(2)
+                if i < t.start
+                else (t.estimator[i] * factor[k] - np.asarray(norm.mean)) / np.asarray(norm.std)
+            )
+            np.testing.assert_allclose(got[k, j], expected, rtol=1e-5, atol=1e-5)
+    # With a factor of 1 the construction is the plain windows'.
+    plain = windows(norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start)
+    one = crossval._scaled_estimator_windows(t, ends, norm, 1.0 + 1e-12, np.random.default_rng(3))
+    np.testing.assert_allclose(one, plain, atol=1e-5)
