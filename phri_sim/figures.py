@@ -21,6 +21,7 @@ figures are those of the notebooks (:mod:`phri_sim.plotting` draws them):
 ``A_cv_detectors.png``              cross-validation of the subtask detectors, with brackets
 ``A_cv_tau.png``                    cross-validation of the time-progress estimators (-t)
 ``A_cv_lambda.png``                 cross-validation of the trajectory-progress estimators (-x)
+``A_cv_duration.png``               the CNN-x's per-trial R² in the L_p and IoD folds against Driving duration
 ``B_cm_regression.png``             online confusion matrix and progress regression
 ``B_metrics.png``                   per-trial online and task metrics per controller, with brackets
 ``B_contact_oscillations.png``      velocity at Contact and its spectrogram under C1, C2, C3
@@ -68,6 +69,7 @@ FIGURE_NAMES: tuple[str, ...] = (
     "A_cv_detectors",
     "A_cv_tau",
     "A_cv_lambda",
+    "A_cv_duration",
     "B_cm_regression",
     "B_metrics",
     "B_contact_oscillations",
@@ -177,6 +179,7 @@ def _figures(
         else:
             for task, name in (("subtask", "A_cv_detectors"), ("tau", "A_cv_tau"), ("lambda", "A_cv_lambda")):
                 yield name, lambda task=task: plotting.plot_cv_boxes(cv, task)
+            yield "A_cv_duration", lambda: plotting.plot_cv_by_duration(cv, a.ok_trials)
     if b is not None:
         yield "B_cm_regression", lambda: plotting.plot_cm_regression(_online(b))
         yield "B_metrics", lambda: plotting.plot_online_metrics(b.trials)

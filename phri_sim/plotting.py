@@ -13,7 +13,9 @@ Experiment A (section V):
 - :func:`plot_speed_profiles`: time-normalized speed profiles per L_p (Fig. velprofile, ``Velocity_Profiles.png``);
 - :func:`plot_cartesian_trajectories`: the Driving paths of all subjects (Fig. cartesiantraj);
 - :func:`plot_cv_boxes`: cross-validation box plots with significance brackets (Figs. modelstatsstc,
-  modelstatstimeprogest, modelstatstrajprogest).
+  modelstatstimeprogest, modelstatstrajprogest);
+- :func:`plot_cv_by_duration`: an estimator's per-trial R² in the L_p and IoD folds against the held-out trial's
+  Driving duration (beyond the paper: why those folds fall short).
 
 Experiments B and C (sections VI and VII, II.C):
 
@@ -50,6 +52,7 @@ from numpy.typing import ArrayLike
 from phri_sim.data import Run
 from phri_sim.driving_stats import TARGETS
 from phri_sim.errors import ConfigError, DatasetError
+from phri_sim.learning.cv_report import scores_by_driving_duration
 from phri_sim.metrics import SUBTASK_NAMES, oscillation_spectrogram, r2, rmse, weighted_f1_from_confusion
 from phri_sim.online_report import total_confusion, trial_progress_pairs
 from phri_sim.stats import PAIRWISE_COLUMNS, long_to_wide, pairwise_wilcoxon
@@ -657,6 +660,61 @@ def plot_cv_boxes(
         f"Bonferroni, α = {alpha:g})"
     )
     return fig
+
+
+def plot_cv_by_duration(
+    cv: pd.DataFrame,
+    trials: pd.DataFrame,
+    *,
+    model: str = "CNN-x",
+    categories: Sequence[str] = ("lp", "iod"),
+    floor: float = -1.0,
+) -> Figure:
+    """Each held-out trial's R² of ``model`` against its Driving duration, one panel per CV category, one colour per
+    fold, with a dashed line at the longest Driving among the fold's training trials
+    (:func:`phri_sim.learning.cv_report.scores_by_driving_duration`).
+
+    Args:
+        cv: ``cv_results.parquet``.
+        trials: The run's completed trials (``trial_id``, ``driving_s``).
+        model: An estimator of ``cv_results.model``.
+        categories: CV categories, one panel each.
+        floor: R² below it is drawn at it, and counted in the panel.
+    """
+    table = scores_by_driving_duration(cv, trials, model, "r2", tuple(categories))
+    fig, axes = plt.subplots(
+        1, len(categories), figsize=(5.0 * len(categories), 3.8), squeeze=False, layout="constrained"
+    )
+    for ax, category in zip(axes[0], categories, strict=True):
+        name = CV_CATEGORIES.get(category, category)
+        ax.set_title(f"held-out {name}")
+        ax.set_xlabel("Driving duration of the held-out trial [s]")
+        ax.set_ylabel(f"{model} R² per trial")
+        g = table[table.category == category]
+        if g.empty:
+            _empty(ax, "no cross-validation results")
+            continue
+        for k, (fold, f) in enumerate(sorted(g.groupby("fold"), key=lambda item: _fold_key(item[0]))):
+            color = _CYCLE[k % len(_CYCLE)]
+            label = f"{name} {_fold_key(fold)[1]}: median {f.value.median():.3f}, {int(f.outlasts.sum())} outlast"
+            ax.scatter(f.driving_s, np.maximum(f.value, floor), s=7, alpha=0.5, color=color, label=label)
+            ax.axvline(f.longest_training_s.iloc[0], color=color, ls="--", lw=1)
+        _clip_low(ax, g.value, floor)
+        ax.legend(fontsize=7, loc="lower left" if category == "lp" else "lower right")
+    fig.suptitle(
+        f"{model} in the folds that extrapolate: per-trial R² against Driving duration (dashed: the longest Driving "
+        "among the fold's training trials)",
+        fontsize=10,
+    )
+    return fig
+
+
+def _fold_key(fold: str) -> tuple[float, str]:
+    """A fold's value for sorting and display: ``"12.0"`` sorts as 12 and reads ``12``."""
+    try:
+        return float(fold), f"{float(fold):g}"
+    except ValueError:
+        return math.inf, str(fold)
 
 
 def _clip_low(ax: Axes, values: ArrayLike, floor: float) -> None:

@@ -71,6 +71,13 @@ def test_readme_numbers_recomputes_what_the_reports_store(quick_runs, capsys):
     a = a[a.status == "ok"]  # the script reads the completed trials
     assert f"path length / straight distance in Driving: {a.path_ratio.median():.3f}" in out
     assert "== What falls short: drilling (C) ==" in out
+    # The held-out large-target trials that outlast every training (small-target) trial: none, as in the full run.
+    assert a[a.iod == 3].driving_s.max() < a[a.iod == 5].driving_s.max()
+    longest_small = a[a.iod == 5].driving_s.max()
+    assert f"iod fold 3.0: held-out trials whose Driving outlasts every training trial's ({longest_small:.2f} s)" in out
+    held_small = a[a.iod == 5]
+    outlast = (held_small.driving_s > a[a.iod == 3].driving_s.max()).sum()
+    assert f"Spearman rho(duration, R^2): {outlast} of {len(held_small)};" in out.split("iod fold 5.0")[1]
 
 
 def test_readme_numbers_refuses_a_run_in_the_wrong_role(quick_runs, capsys):

@@ -20,6 +20,10 @@ prints, grouped by the README's paragraphs:
 
 * The virtual subjects (``--a``): median path length / straight distance; share of trials whose first touch is
   inside the target; trials re-aimed at least once, split into first-touch misses and others.
+* The folds that extrapolate (``--a``, with its ``cv_results.parquet``): the Driving durations per IoD; in each L_p
+  and IoD fold, the held-out trials whose Driving lasts longer than any training trial's, and the CNN-x's and the
+  LSTM-x's median R^2 on those and on the others, with the Spearman correlation between a held-out trial's Driving
+  duration and its R^2.
 * B's rate and latency studies (``--b``, ``--b-rates``, ``--b-latencies``): under C2, the time from Contact to the
   damping reaching b_high (median over the trials that reach it, and how many); under C3, the adaptation's lead on
   Contact (median); at every rate, C3's mean estimate error (estimate - lambda) in lambda bins 0.1-0.2 ... 0.4-0.5.
@@ -54,12 +58,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.stats import spearmanr
 
 from phri_sim.admittance import DampingLevels
-from phri_sim.data import Run, load_run
+from phri_sim.data import Run, load_run, read_cv_results
 from phri_sim.errors import ConfigError, PhriSimError
 from phri_sim.figures import ROLE_CONTROLLERS
 from phri_sim.human import TaskGeometry
+from phri_sim.learning.cv_report import scores_by_driving_duration
 from phri_sim.metrics import maximum_threshold, oscillation_spectrogram
 from phri_sim.online_report import total_confusion
 from phri_sim.protocol import Phase
@@ -328,6 +334,35 @@ def hand_force_extremes(a: Run | None, b: Online | None) -> None:
         )
 
 
+def extrapolating_folds(a: Run) -> None:
+    path = a.path / "cv_results.parquet"
+    if not path.is_file():
+        line("A, the folds that extrapolate", f"skipped: {a.path} has no {path.name}")
+        return
+    ok = a.ok_trials
+    for iod, g in ok.groupby("iod"):
+        line(
+            f"A, IoD {iod:g}: Driving duration, median and longest [s]",
+            f"{g.driving_s.median():.2f}, {g.driving_s.max():.2f}",
+        )
+    cv = read_cv_results(path)
+    for model in ("CNN-x", "LSTM-x"):
+        _extrapolating_folds_of(scores_by_driving_duration(cv, ok, model, "r2", ("lp", "iod")), model)
+
+
+def _extrapolating_folds_of(table: pd.DataFrame, model: str) -> None:
+    for (category, fold), held in table.groupby(["category", "fold"], sort=False):
+        longer = held.outlasts
+        rho = spearmanr(held.driving_s, held.value).statistic if len(held) > 2 else math.nan
+        line(
+            f"A, {model}, {category} fold {fold}: held-out trials whose Driving outlasts every training trial's "
+            f"({held.longest_training_s.iloc[0]:.2f} s); median R^2 on those, on the others; Spearman "
+            "rho(duration, R^2)",
+            f"{longer.sum()} of {len(held)}; {_median(held.value[longer], fmt='.3f')}, "
+            f"{_median(held.value[~longer], fmt='.3f')}; {rho:.2f}",
+        )
+
+
 def b_high_time(r: Online) -> None:
     t = r.of("C2").to_b_high_s
     line(
@@ -508,6 +543,8 @@ def print_figures(a: Run | None, b: Online | None, c: Online | None, rates, late
     bs, cs = [r for r in (b,) if r is not None], [r for r in (c,) if r is not None]
     if heading("The virtual subjects (A)", a):
         subjects_paths(a)
+    if heading("The estimators in the folds that extrapolate (A)", a):
+        extrapolating_folds(a)
     if heading("B at other model update rates and latencies (the paragraphs under their tables)", b, rates, latencies):
         for r in bs + rates:
             b_high_time(r)

@@ -9,7 +9,7 @@ import pandas as pd
 
 from phri_sim.stats import long_to_wide, pairwise_wilcoxon
 
-__all__ = ["ALPHA", "cv_section", "significance"]
+__all__ = ["ALPHA", "cv_section", "scores_by_driving_duration", "significance"]
 
 ALPHA = 0.001
 _CATEGORY_NAMES = {"subject": "subject", "lp": "L_p", "corner": "corner", "iod": "IoD"}
@@ -55,6 +55,45 @@ def medians(results: pd.DataFrame) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows)
+
+
+def scores_by_driving_duration(
+    results: pd.DataFrame,
+    trials: pd.DataFrame,
+    model: str = "CNN-x",
+    metric: str = "r2",
+    categories: tuple[str, ...] = ("lp", "iod"),
+) -> pd.DataFrame:
+    """Each held-out trial's score in the folds of ``categories``, beside its Driving duration and the longest Driving
+    among the fold's training trials.
+
+    The estimators' 8 s window is constant before the onset of Driving, which tells them how long Driving has lasted;
+    a held-out trial whose Driving outlasts every training trial's shows them what no training window did.
+
+    Args:
+        results: ``cv_results.parquet`` (trial_id, category, fold, model, metric, value).
+        trials: The run's completed trials (``trial_id``, ``driving_s`` in [s]); the training trials of a fold are
+            those of them it does not hold out.
+        model, metric: The score, e.g. ``CNN-x`` and ``r2``.
+        categories: CV categories (``cv_results.category``).
+
+    Returns:
+        One row per held-out trial and fold: category, fold, trial_id, value, driving_s, longest_training_s [s] and
+        outlasts (Driving longer than longest_training_s).
+    """
+    columns = ["category", "fold", "trial_id", "value", "driving_s", "longest_training_s", "outlasts"]
+    durations = trials.set_index("trial_id").driving_s
+    sub = results[(results.model == model) & (results.metric == metric) & results.category.isin(categories)]
+    tables = []
+    for _, held in sub.groupby(["category", "fold"], sort=True):
+        longest = float(durations.drop(held.trial_id, errors="ignore").max())
+        table = held[["category", "fold", "trial_id", "value"]].assign(
+            driving_s=held.trial_id.map(durations).to_numpy(dtype=float), longest_training_s=longest
+        )
+        tables.append(table.assign(outlasts=table.driving_s > longest))
+    if not tables:
+        return pd.DataFrame(columns=columns)
+    return pd.concat(tables, ignore_index=True)[columns]
 
 
 def significance(results: pd.DataFrame, alpha: float = ALPHA) -> pd.DataFrame:

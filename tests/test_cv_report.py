@@ -1,0 +1,77 @@
+"""The cross-validation scores against the held-out trials' Driving durations, on a hand-built case."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import pandas as pd
+import pytest
+
+from phri_sim import plotting
+from phri_sim.learning.cv_report import scores_by_driving_duration
+
+# Five trials: two large-target (IoD 3), three small-target (IoD 5) ones; Driving durations in [s].
+TRIALS = pd.DataFrame(
+    {
+        "trial_id": ["L1", "L2", "S1", "S2", "S3"],
+        "iod": [3.0, 3.0, 5.0, 5.0, 5.0],
+        "driving_s": [3.0, 4.0, 5.0, 7.0, 3.5],
+    }
+)
+
+
+def _row(trial_id, category, fold, value, model="CNN-x", metric="r2"):
+    return {
+        "trial_id": trial_id,
+        "category": category,
+        "fold": fold,
+        "task": "lambda",
+        "model": model,
+        "metric": metric,
+        "value": value,
+    }
+
+
+CV = pd.DataFrame(
+    [
+        _row("L1", "iod", "3.0", 0.9),
+        _row("L2", "iod", "3.0", 0.8),
+        _row("S1", "iod", "5.0", 0.7),
+        _row("S2", "iod", "5.0", 0.1),
+        _row("S3", "iod", "5.0", 0.95),
+        # Not the score asked for: another model, another metric, another category.
+        _row("S2", "iod", "5.0", 0.99, model="LSTM-x"),
+        _row("S2", "iod", "5.0", 0.05, metric="rmse"),
+        _row("S2", "subject", "S9", 0.5),
+    ]
+)
+
+
+def test_scores_by_driving_duration_against_a_hand_computed_case():
+    table = scores_by_driving_duration(CV, TRIALS, "CNN-x", "r2", ("lp", "iod"))
+    got = table.set_index("trial_id")
+    assert sorted(got.index) == ["L1", "L2", "S1", "S2", "S3"]
+    # Holding out the large targets, the training trials are the small ones (longest 7 s): none outlasts them.
+    assert got.loc[["L1", "L2"], "longest_training_s"].tolist() == [7.0, 7.0]
+    assert not got.loc[["L1", "L2"], "outlasts"].any()
+    # Holding out the small targets, the training trials are the large ones (longest 4 s).
+    assert got.loc[["S1", "S2", "S3"], "longest_training_s"].tolist() == [4.0, 4.0, 4.0]
+    assert got.loc[["S1", "S2", "S3"], "outlasts"].tolist() == [True, True, False]
+    assert got.loc["S2", "value"] == 0.1 and got.loc["S3", "driving_s"] == 3.5
+
+
+def test_scores_by_driving_duration_of_a_model_not_there_is_an_empty_table():
+    table = scores_by_driving_duration(CV, TRIALS, "GPR-x")
+    assert table.empty and "outlasts" in table.columns
+
+
+def test_plot_cv_by_duration_marks_each_folds_longest_training_driving():
+    fig = plotting.plot_cv_by_duration(CV, TRIALS, categories=("lp", "iod"))
+    lp, iod = fig.axes[:2]
+    assert "no cross-validation results" in [t.get_text() for t in lp.texts]
+    dashed = sorted(line.get_xdata()[0] for line in iod.lines)
+    assert dashed == pytest.approx([4.0, 7.0])
+    plt.close(fig)
