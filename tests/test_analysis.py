@@ -8,12 +8,14 @@ import math
 import shutil
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
 import pytest
 
 import phri_sim.trial
+from phri_sim.data import load_run
 from phri_sim.errors import PhriSimError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -71,7 +73,8 @@ def test_readme_numbers_recomputes_what_the_reports_store(quick_runs, capsys):
     a = a[a.status == "ok"]  # the script reads the completed trials
     assert f"path length / straight distance in Driving: {a.path_ratio.median():.3f}" in out
     assert "== What falls short: drilling (C) ==" in out
-    # The held-out large-target trials that outlast every training (small-target) trial: none, as in the full run.
+    # An IoD fold's training trials are the other target size's: holding out the large targets, the longest training
+    # Driving is the small targets' longest; holding out the small ones, it counts those that outlast the large ones'.
     assert a[a.iod == 3].driving_s.max() < a[a.iod == 5].driving_s.max()
     longest_small = a[a.iod == 5].driving_s.max()
     assert f"iod fold 3.0: held-out trials whose Driving outlasts every training trial's ({longest_small:.2f} s)" in out
@@ -111,6 +114,11 @@ def test_estimator_training_study_compares_with_the_runs_own_folds(amplitude_stu
     assert study.main([str(quick_runs["A"]), "--out", str(out), "--categories", "lp"]) == 0
     printed = capsys.readouterr().out
     assert "reusing" in printed and "CNN-x, lp folds, study: R^2" in printed
+    # The quick run's 12 cm fold has held-out trials that outlast every training trial; the study scores them apart.
+    a = load_run(quick_runs["A"]).ok_trials
+    outlast = (a[a.lp_cm == 12].driving_s > a[a.lp_cm != 12].driving_s.max()).sum()
+    assert outlast > 0
+    assert f"CNN-x, lp fold 12.0, the {outlast} held-out trials whose Driving outlasts every training" in printed
     assert (out / "comparison.csv").is_file()
 
 
@@ -136,3 +144,15 @@ def test_estimator_training_study_refuses_an_uncontrolled_comparison(amplitude_s
     assert study.main([str(quick_runs["A"]), "--out", str(out), "--categories", "lp", "--amplitude", "1.5"]) == 2
     assert "other settings" in capsys.readouterr().err
     assert (out / "cv_results.parquet").read_bytes() == before
+
+
+def test_estimator_training_study_takes_the_time_stretch_and_refuses_a_run_that_stretches(quick_runs):
+    study = _script("estimator_training_study")
+    run = load_run(quick_runs["A"])
+    cfg = study.study_config(run, 1.0, ("iod",), None, 1.8)
+    assert cfg.estimator_time_stretch == 1.8 and cfg.estimator_amplitude_augmentation == 1.0
+    assert cfg.categories == ("iod",) and cfg.epochs == run.summary["cross_validation"]["config"]["epochs"]
+    stored = run.summary["cross_validation"]["config"] | {"estimator_time_stretch": 1.8}
+    stretched = SimpleNamespace(path=run.path, summary={"cross_validation": {"config": stored}})
+    with pytest.raises(PhriSimError, match="already augments"):
+        study.study_config(stretched, 1.0, ("iod",))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -88,3 +89,77 @@ def test_scaled_windows_against_an_independent_construction(trials):
     plain = windows(norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start)
     one = crossval._scaled_estimator_windows(t, ends, norm, 1.0 + 1e-12, np.random.default_rng(3))
     np.testing.assert_allclose(one, plain, atol=1e-5)
+
+
+@pytest.mark.parametrize("value", [0.9, 3.5, math.nan, True, "1.8"])
+def test_time_stretch_out_of_range_is_refused(value):
+    with pytest.raises(ConfigError, match="estimator_time_stretch"):
+        CVConfig(estimator_time_stretch=value)
+
+
+def test_time_stretch_changes_only_the_estimator_windows(trials):
+    crossval._share_trials(trials)
+    try:
+        idx = np.arange(len(trials))
+        plain = crossval._training_sets(idx, 400, 300, np.random.default_rng(7))
+        slowed = crossval._training_sets(
+            idx, 400, 300, np.random.default_rng(7), stretch=1.8, stretch_rng=np.random.default_rng(9)
+        )
+    finally:
+        crossval._share_trials([])
+    # The same windows' moments: detectors, targets (tau and lambda of the same moment) and normalization untouched.
+    for key in ("xd", "yd", "gd", "tau", "lambda", "ge"):
+        np.testing.assert_array_equal(plain[key], slowed[key])
+    assert plain["est_norm"] == slowed["est_norm"]
+    # At the same moment the slowed movement has lasted longer: its window holds no more padding than the window of
+    # the movement as made, and in most windows less.
+    padding_slowed = (slowed["xe"] == 0.0).all(axis=2).sum(axis=1)
+    padding_plain = (plain["xe"] == 0.0).all(axis=2).sum(axis=1)
+    assert (padding_slowed <= padding_plain).all()
+    assert np.mean(padding_slowed < padding_plain) > 0.5
+    assert not np.array_equal(plain["xe"], slowed["xe"])
+
+
+def test_stretched_windows_against_an_independent_construction(trials):
+    t = trials[0]
+    ends = np.array([t.start, t.start + 40, t.start + 300, t.stop - 1])
+    norm = crossval.Normalizer.fit(t.estimator[t.start : t.stop])
+    got = crossval._stretched_estimator_windows(t, ends, norm, 2.0, np.random.default_rng(3))
+    factor = np.exp(np.random.default_rng(3).uniform(0.0, math.log(2.0), len(ends)))
+    spacing = ESTIMATOR_WINDOW.downsample
+    for k, end in enumerate(ends):
+        s = factor[k]
+        for j in range(ESTIMATOR_WINDOW.steps):
+            slowed_step = (end - t.start) * s - spacing * (ESTIMATOR_WINDOW.steps - 1 - j)
+            if slowed_step < 0:
+                expected = np.zeros(2)
+            else:
+                # The movement as made, at time slowed_step / s after the onset, between two recorded steps.
+                u = slowed_step / s
+                lo = math.floor(u)
+                hi = min(lo + 1, t.stop - t.start - 1)
+                w = u - lo
+                v, a = (1 - w) * t.estimator[t.start + lo] + w * t.estimator[t.start + hi]
+                expected = (np.array([v / s, a / s**2]) - np.asarray(norm.mean)) / np.asarray(norm.std)
+            np.testing.assert_allclose(got[k, j], expected, rtol=1e-4, atol=1e-4)
+    # With a factor of 1 the construction is the plain windows'.
+    plain = windows(norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start)
+    one = crossval._stretched_estimator_windows(t, ends, norm, 1.0 + 1e-12, np.random.default_rng(3))
+    np.testing.assert_allclose(one, plain, atol=1e-5)
+
+
+def test_final_estimator_records_its_augmentation(trials, tmp_path):
+    cfg = CVConfig(
+        detector_windows=100,
+        estimator_windows=100,
+        gpr_train_windows=20,
+        gpr_restarts=0,
+        epochs=1,
+        final_window_factor=1.0,
+        estimator_amplitude_augmentation=1.2,
+        estimator_time_stretch=1.5,
+    )
+    crossval.fit_final_models(trials, cfg, tmp_path, workers=1)
+    config = json.loads((tmp_path / "estimator.json").read_text())["training"]["config"]
+    assert config["amplitude_augmentation"] == 1.2 and config["time_stretch"] == 1.5
+    assert "time_stretch" not in json.loads((tmp_path / "detector.json").read_text())["training"]["config"]

@@ -22,6 +22,14 @@ same time, whose progress is the same. It is meant for the folds that extrapolat
 training range); ``docs/analysis/estimator_training_study.py`` measures what it does (the README gives the figures:
 it helps a held-out distance, not a held-out target size). The factors come from a generator of their own, so the
 windows, the detectors and the evaluation are those of the run without it.
+
+Optionally too (``estimator_time_stretch`` s > 1; off by default), each such window is cut from its trial's Driving
+slowed down in time by one factor drawn log-uniformly in [1, s] per window: the window ends at the same moment of the
+movement (so its tau and lambda are unchanged), its samples are read off the slowed movement (linear interpolation of
+the per-step features), ||V|| divided by the factor and ||A|| by its square. It gives the trained estimators Driving
+that lasts longer than any training trial, which is what the fold that holds out the small targets asks of them (the
+README). Approximate: the sensors' noise is slowed and scaled with the movement. Its factors have a generator of
+their own as well; with both options, a window is stretched first, then scaled.
 """
 
 from __future__ import annotations
@@ -53,6 +61,7 @@ ESTIMATOR_NETS = ("LSTM", "CNN")
 TARGETS = {"tau": "t", "lambda": "x"}  # suffixes of the paper's figures
 _KIND = {"LSTM": "lstm", "CNN": "cnn", "MLP": "mlp"}
 AMPLITUDE_AUGMENTATION_MAX = 3.0
+TIME_STRETCH_MAX = 3.0
 
 
 @dataclass(frozen=True)
@@ -71,14 +80,17 @@ class CVConfig:
     categories: tuple[str, ...] = CATEGORIES
     estimator_amplitude_augmentation: float = 1.0
     """Largest amplitude factor a of the estimators' training windows (1: none); see the module docstring."""
+    estimator_time_stretch: float = 1.0
+    """Largest time-stretch factor s of the estimators' training windows (1: none); see the module docstring."""
 
     def __post_init__(self) -> None:
-        a = self.estimator_amplitude_augmentation
-        if isinstance(a, bool) or not isinstance(a, int | float) or not (1.0 <= a <= AMPLITUDE_AUGMENTATION_MAX):
-            raise ConfigError(
-                f"estimator_amplitude_augmentation must be a number in [1, {AMPLITUDE_AUGMENTATION_MAX:g}] "
-                f"(1: none), not {a!r}"
-            )
+        for name, largest in (
+            ("estimator_amplitude_augmentation", AMPLITUDE_AUGMENTATION_MAX),
+            ("estimator_time_stretch", TIME_STRETCH_MAX),
+        ):
+            a = getattr(self, name)
+            if isinstance(a, bool) or not isinstance(a, int | float) or not (1.0 <= a <= largest):
+                raise ConfigError(f"{name} must be a number in [1, {largest:g}] (1: none), not {a!r}")
         unknown = set(self.categories) - set(CATEGORIES)
         if unknown:
             raise ConfigError(f"unknown CV categories {sorted(unknown)}; expected some of {CATEGORIES}")
@@ -130,6 +142,8 @@ def _training_sets(
     rng: np.random.Generator,
     amplitude: float = 1.0,
     amplitude_rng: np.random.Generator | None = None,
+    stretch: float = 1.0,
+    stretch_rng: np.random.Generator | None = None,
 ) -> dict:
     trials = [_TRIALS[i] for i in train_idx]
     det_norm = Normalizer.fit(np.vstack([t.detector[::10] for t in trials]))
@@ -143,7 +157,9 @@ def _training_sets(
         yd.append(t.phase[ends])
         gd.append(np.full(per_det, g))
         ends = rng.integers(t.start, t.stop, per_est)
-        if amplitude > 1.0:
+        if stretch > 1.0:
+            xe.append(_stretched_estimator_windows(t, ends, est_norm, stretch, stretch_rng, amplitude, amplitude_rng))
+        elif amplitude > 1.0:
             xe.append(_scaled_estimator_windows(t, ends, est_norm, amplitude, amplitude_rng))
         else:
             xe.append(windows(est_norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start))
@@ -173,6 +189,36 @@ def _scaled_estimator_windows(
     factor = np.exp(rng.uniform(-math.log(amplitude), math.log(amplitude), len(ends))).astype(np.float32)
     out = norm(raw * factor[:, None, None])
     out[window_indices(ends, ESTIMATOR_WINDOW) < t.start] = 0.0
+    return out
+
+
+def _stretched_estimator_windows(
+    t: TrialArrays,
+    ends: np.ndarray,
+    norm: Normalizer,
+    stretch: float,
+    rng: np.random.Generator,
+    amplitude: float = 1.0,
+    amplitude_rng: np.random.Generator | None = None,
+) -> np.ndarray:
+    """Estimator windows ending at the moments ``ends`` of the trial's Driving, read off that Driving slowed down by a
+    factor log-uniform in [1, ``stretch``] per window (then scaled as :func:`_scaled_estimator_windows` if
+    ``amplitude`` > 1); samples before the onset of Driving keep the padding value 0."""
+    factor = np.exp(rng.uniform(0.0, math.log(stretch), len(ends)))
+    driving = t.estimator[t.start : t.stop].astype(np.float64)
+    offsets = window_indices(np.zeros(1, dtype=np.int64), ESTIMATOR_WINDOW)[0]
+    at = (ends - t.start)[:, None] * factor[:, None] + offsets[None, :]  # slowed steps since the onset
+    before = at < 0
+    source = np.maximum(at, 0.0) / factor[:, None]  # the same moments of the movement as it was made
+    steps = np.arange(len(driving))
+    speed = np.interp(source, steps, driving[:, 0]) / factor[:, None]
+    accel = np.interp(source, steps, driving[:, 1]) / factor[:, None] ** 2
+    raw = np.stack([speed, accel], axis=-1).astype(np.float32)
+    if amplitude > 1.0:
+        scale = np.exp(amplitude_rng.uniform(-math.log(amplitude), math.log(amplitude), len(ends)))
+        raw *= scale.astype(np.float32)[:, None, None]
+    out = norm(raw)
+    out[before] = 0.0
     return out
 
 
@@ -215,6 +261,8 @@ def _fold_job(job: tuple) -> tuple[list[dict], dict]:
         rng,
         cfg.estimator_amplitude_augmentation,
         np.random.default_rng(_seed(cfg.seed, category, value, "amplitude")),
+        cfg.estimator_time_stretch,
+        np.random.default_rng(_seed(cfg.seed, category, value, "stretch")),
     )
     timing: dict = {}
     nets = {}
@@ -394,6 +442,8 @@ def _final_job(job) -> tuple[str, dict]:
         rng,
         cfg.estimator_amplitude_augmentation,
         np.random.default_rng(_seed(seed, "amplitude")),
+        cfg.estimator_time_stretch,
+        np.random.default_rng(_seed(seed, "stretch")),
     )
     info = {"trials": len(_TRIALS), "run": run_info}
     # The deployed pair: the LSTM subtask detector and the CNN trajectory-progress estimator.
@@ -404,7 +454,11 @@ def _final_job(job) -> tuple[str, dict]:
         kind, task, target, x, y, groups = "CNN", "progress", "lambda", data["xe"], data["lambda"], data["ge"]
         window, norm, classes, training = ESTIMATOR_WINDOW, data["est_norm"], None, ESTIMATOR_TRAINING
     net, record = _train_net(kind, task, x, y, groups, cfg, seed)
-    augmentation = {"amplitude_augmentation": cfg.estimator_amplitude_augmentation} if which == "estimator" else {}
+    augmentation = (
+        {"amplitude_augmentation": cfg.estimator_amplitude_augmentation, "time_stretch": cfg.estimator_time_stretch}
+        if which == "estimator"
+        else {}
+    )
     save_model(
         folder,
         which,
