@@ -74,7 +74,7 @@ def test_scaled_windows_against_an_independent_construction(trials):
     t = trials[0]
     ends = np.array([t.start, t.start + 40, t.stop - 1])
     norm = crossval.Normalizer.fit(t.estimator[t.start : t.stop])
-    got = crossval._scaled_estimator_windows(t, ends, norm, 2.0, np.random.default_rng(3))
+    got = crossval._augmented_estimator_windows(t, ends, norm, 2.0, np.random.default_rng(3))
     factor = np.exp(np.random.default_rng(3).uniform(-math.log(2.0), math.log(2.0), len(ends)))
     idx = window_indices(ends, ESTIMATOR_WINDOW)
     for k in range(len(ends)):
@@ -87,7 +87,7 @@ def test_scaled_windows_against_an_independent_construction(trials):
             np.testing.assert_allclose(got[k, j], expected, rtol=1e-5, atol=1e-5)
     # With a factor of 1 the construction is the plain windows'.
     plain = windows(norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start)
-    one = crossval._scaled_estimator_windows(t, ends, norm, 1.0 + 1e-12, np.random.default_rng(3))
+    one = crossval._augmented_estimator_windows(t, ends, norm, 1.0 + 1e-12, np.random.default_rng(3))
     np.testing.assert_allclose(one, plain, atol=1e-5)
 
 
@@ -124,7 +124,7 @@ def test_stretched_windows_against_an_independent_construction(trials):
     t = trials[0]
     ends = np.array([t.start, t.start + 40, t.start + 300, t.stop - 1])
     norm = crossval.Normalizer.fit(t.estimator[t.start : t.stop])
-    got = crossval._stretched_estimator_windows(t, ends, norm, 2.0, np.random.default_rng(3))
+    got = crossval._augmented_estimator_windows(t, ends, norm, 1.0, None, 2.0, np.random.default_rng(3))
     factor = np.exp(np.random.default_rng(3).uniform(0.0, math.log(2.0), len(ends)))
     spacing = ESTIMATOR_WINDOW.downsample
     for k, end in enumerate(ends):
@@ -144,7 +144,7 @@ def test_stretched_windows_against_an_independent_construction(trials):
             np.testing.assert_allclose(got[k, j], expected, rtol=1e-4, atol=1e-4)
     # With a factor of 1 the construction is the plain windows'.
     plain = windows(norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start)
-    one = crossval._stretched_estimator_windows(t, ends, norm, 1.0 + 1e-12, np.random.default_rng(3))
+    one = crossval._augmented_estimator_windows(t, ends, norm, 1.0, None, 1.0 + 1e-12, np.random.default_rng(3))
     np.testing.assert_allclose(one, plain, atol=1e-5)
 
 

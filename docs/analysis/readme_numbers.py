@@ -61,7 +61,7 @@ import pandas as pd
 from scipy.stats import spearmanr
 
 from phri_sim.admittance import DampingLevels
-from phri_sim.data import Run, load_run, read_cv_results
+from phri_sim.data import Run, load_run
 from phri_sim.errors import ConfigError, PhriSimError
 from phri_sim.figures import ROLE_CONTROLLERS
 from phri_sim.human import TaskGeometry
@@ -335,9 +335,8 @@ def hand_force_extremes(a: Run | None, b: Online | None) -> None:
 
 
 def extrapolating_folds(a: Run) -> None:
-    path = a.path / "cv_results.parquet"
-    if not path.is_file():
-        line("A, the folds that extrapolate", f"skipped: {a.path} has no {path.name}")
+    if not (a.path / "cv_results.parquet").is_file():
+        line("A, the folds that extrapolate", f"skipped: {a.path} has no cv_results.parquet")
         return
     ok = a.ok_trials
     for iod, g in ok.groupby("iod"):
@@ -345,7 +344,7 @@ def extrapolating_folds(a: Run) -> None:
             f"A, IoD {iod:g}: Driving duration, median and longest [s]",
             f"{g.driving_s.median():.2f}, {g.driving_s.max():.2f}",
         )
-    cv = read_cv_results(path)
+    cv = a.cv_results
     for model in ("CNN-x", "LSTM-x"):
         _extrapolating_folds_of(scores_by_driving_duration(cv, ok, model, "r2", ("lp", "iod")), model)
 

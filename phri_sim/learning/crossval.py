@@ -157,10 +157,8 @@ def _training_sets(
         yd.append(t.phase[ends])
         gd.append(np.full(per_det, g))
         ends = rng.integers(t.start, t.stop, per_est)
-        if stretch > 1.0:
-            xe.append(_stretched_estimator_windows(t, ends, est_norm, stretch, stretch_rng, amplitude, amplitude_rng))
-        elif amplitude > 1.0:
-            xe.append(_scaled_estimator_windows(t, ends, est_norm, amplitude, amplitude_rng))
+        if stretch > 1.0 or amplitude > 1.0:
+            xe.append(_augmented_estimator_windows(t, ends, est_norm, amplitude, amplitude_rng, stretch, stretch_rng))
         else:
             xe.append(windows(est_norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start))
         ye_tau.append(t.tau[ends])
@@ -180,46 +178,47 @@ def _training_sets(
     }
 
 
-def _scaled_estimator_windows(
-    t: TrialArrays, ends: np.ndarray, norm: Normalizer, amplitude: float, rng: np.random.Generator
-) -> np.ndarray:
-    """Estimator windows ending at ``ends``, each scaled by a factor log-uniform in [1/amplitude, amplitude] before
-    normalization; samples before the onset of Driving keep the padding value 0 (see :mod:`.features`)."""
-    raw = windows(t.estimator, ends, ESTIMATOR_WINDOW, t.start)
-    factor = np.exp(rng.uniform(-math.log(amplitude), math.log(amplitude), len(ends))).astype(np.float32)
-    out = norm(raw * factor[:, None, None])
-    out[window_indices(ends, ESTIMATOR_WINDOW) < t.start] = 0.0
-    return out
-
-
-def _stretched_estimator_windows(
+def _augmented_estimator_windows(
     t: TrialArrays,
     ends: np.ndarray,
     norm: Normalizer,
-    stretch: float,
-    rng: np.random.Generator,
-    amplitude: float = 1.0,
-    amplitude_rng: np.random.Generator | None = None,
+    amplitude: float,
+    amplitude_rng: np.random.Generator | None,
+    stretch: float = 1.0,
+    stretch_rng: np.random.Generator | None = None,
 ) -> np.ndarray:
-    """Estimator windows ending at the moments ``ends`` of the trial's Driving, read off that Driving slowed down by a
-    factor log-uniform in [1, ``stretch``] per window (then scaled as :func:`_scaled_estimator_windows` if
-    ``amplitude`` > 1); samples before the onset of Driving keep the padding value 0."""
+    """Estimator windows ending at ``ends``: read off the trial's Driving slowed down by a factor log-uniform in
+    [1, ``stretch``] per window if ``stretch`` > 1 (:func:`_slowed_raw_windows`), then scaled by a factor log-uniform
+    in [1/amplitude, amplitude] per window if ``amplitude`` > 1, before normalization; samples before the onset of
+    Driving keep the padding value 0 (see :mod:`.features`)."""
+    if stretch > 1.0:
+        raw, before = _slowed_raw_windows(t, ends, stretch, stretch_rng)
+    else:
+        raw = windows(t.estimator, ends, ESTIMATOR_WINDOW, t.start)
+        before = window_indices(ends, ESTIMATOR_WINDOW) < t.start
+    if amplitude > 1.0:
+        factor = np.exp(amplitude_rng.uniform(-math.log(amplitude), math.log(amplitude), len(ends))).astype(np.float32)
+        raw = raw * factor[:, None, None]
+    out = norm(raw)
+    out[before] = 0.0
+    return out
+
+
+def _slowed_raw_windows(
+    t: TrialArrays, ends: np.ndarray, stretch: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unnormalized estimator windows ending at the moments ``ends`` of the trial's Driving, read off that Driving
+    slowed down by a factor log-uniform in [1, ``stretch``] per window, and the mask of their samples before its
+    onset."""
     factor = np.exp(rng.uniform(0.0, math.log(stretch), len(ends)))
     driving = t.estimator[t.start : t.stop].astype(np.float64)
     offsets = window_indices(np.zeros(1, dtype=np.int64), ESTIMATOR_WINDOW)[0]
     at = (ends - t.start)[:, None] * factor[:, None] + offsets[None, :]  # slowed steps since the onset
-    before = at < 0
     source = np.maximum(at, 0.0) / factor[:, None]  # the same moments of the movement as it was made
     steps = np.arange(len(driving))
     speed = np.interp(source, steps, driving[:, 0]) / factor[:, None]
     accel = np.interp(source, steps, driving[:, 1]) / factor[:, None] ** 2
-    raw = np.stack([speed, accel], axis=-1).astype(np.float32)
-    if amplitude > 1.0:
-        scale = np.exp(amplitude_rng.uniform(-math.log(amplitude), math.log(amplitude), len(ends)))
-        raw *= scale.astype(np.float32)[:, None, None]
-    out = norm(raw)
-    out[before] = 0.0
-    return out
+    return np.stack([speed, accel], axis=-1).astype(np.float32), at < 0
 
 
 def _train_net(name: str, task: str, x, y, groups, cfg: CVConfig, seed: int) -> tuple[torch.nn.Module, dict]:
