@@ -156,3 +156,59 @@ def test_estimator_training_study_takes_the_time_stretch_and_refuses_a_run_that_
     stretched = SimpleNamespace(path=run.path, summary={"cross_validation": {"config": stored}})
     with pytest.raises(PhriSimError, match="already augments"):
         study.study_config(stretched, 1.0, ("iod",))
+
+
+def _weights_sha(models: Path, name: str) -> str:
+    return json.loads((models / f"{name}.json").read_text())["weights_sha256"]
+
+
+def test_detector_force_study_without_augmentation_reproduces_the_run(quick_runs, tmp_path):
+    study = _script("detector_force_study")
+    out = tmp_path / "f1"
+    models = study.study_models(quick_runs["A"], out, 1.0, 2, False)
+    # f = 1 is the run's recipe: both final models come out bit for bit the run's...
+    for name in ("detector", "estimator"):
+        assert _weights_sha(models, name) == _weights_sha(quick_runs["A"] / "models", name)
+    # ... and so does the LSTM detector in every fold (the detector-only cross-validation is the full one's).
+    baseline, rows = study.study_cv(quick_runs["A"], out, 1.0, ["corner"], 2)
+    keys = ["trial_id", "fold", "metric"]
+    a = baseline.set_index(keys).value.sort_index()
+    b = rows[rows.model == "LSTM"].set_index(keys).value.sort_index()
+    assert len(a) > 0 and a.index.equals(b.index)
+    np.testing.assert_array_equal(a.to_numpy(), b.to_numpy())
+
+
+def test_detector_force_study_trains_runs_and_compares(quick_runs, tmp_path, capsys):
+    study = _script("detector_force_study")
+    out = tmp_path / "f3"
+    argv = [str(quick_runs["A"]), "--out", str(out), "--force", "3", "--categories", "corner", "--online", "B"]
+    argv += ["--baseline-b", str(quick_runs["B"]), "--workers", "2"]
+    assert study.main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "trained with force augmentation f = 3" in printed
+    assert "Experiment B: run with the run's models / with the study's" in printed
+    assert "true Driving read as:" in printed and "C3 adapted before Contact" in printed
+    assert (out / "cm_regression.png").stat().st_size > 10_000
+    # Another detector, the same estimator; B ran with them.
+    assert _weights_sha(out / "models", "detector") != _weights_sha(quick_runs["A"] / "models", "detector")
+    assert _weights_sha(out / "models", "estimator") == _weights_sha(quick_runs["A"] / "models", "estimator")
+    assert load_run(out / "B").summary["online"]["models_sha256"]["detector"] == _weights_sha(
+        out / "models", "detector"
+    )
+    meta = json.loads((out / "models" / "detector.json").read_text())
+    assert meta["training"]["config"]["force_augmentation"] == 3.0
+    cv = pd.read_parquet(out / "cv_detector.parquet")
+    assert set(cv.model) == {"LSTM"} and set(cv.category) == {"corner"}
+    # Called again it reuses what it made; with other settings it refuses and keeps it.
+    assert study.main(argv) == 0
+    assert "reusing" in capsys.readouterr().out
+    before = (out / "models" / "detector.pt").read_bytes()
+    assert study.main([*argv[:4], "2", *argv[5:]]) == 2
+    assert "other settings" in capsys.readouterr().err
+    assert (out / "models" / "detector.pt").read_bytes() == before
+    # Not an A run; an --out that is a run's folder is not deleted by --overwrite.
+    assert study.main([str(quick_runs["B"]), "--out", str(tmp_path / "b"), "--force", "2"]) == 2
+    assert "no cross-validation settings" in capsys.readouterr().err
+    assert study.main([str(quick_runs["A"]), "--out", str(out / "B"), "--force", "2", "--overwrite"]) == 2
+    assert "a run's folder" in capsys.readouterr().err
+    assert (out / "B" / "trials.parquet").is_file()

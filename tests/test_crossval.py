@@ -1,4 +1,4 @@
-"""The cross-validation's training sets: the optional amplitude augmentation of the estimators' windows."""
+"""The cross-validation's training sets: the optional augmentations of the estimators' and the detectors' windows."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from phri_sim.data import load_run
 from phri_sim.errors import ConfigError
 from phri_sim.learning.crossval import CVConfig
 from phri_sim.learning.dataset import load_trial_arrays
-from phri_sim.learning.features import ESTIMATOR_WINDOW, window_indices, windows
+from phri_sim.learning.features import DETECTOR_WINDOW, ESTIMATOR_WINDOW, window_indices, windows
 
 
 @pytest.mark.parametrize("value", [0.5, 0.99, 3.5, math.nan, True, "1.3", None])
@@ -97,16 +97,19 @@ def test_time_stretch_out_of_range_is_refused(value):
         CVConfig(estimator_time_stretch=value)
 
 
-def test_time_stretch_changes_only_the_estimator_windows(trials):
+def _plain_and_augmented(trials, **augmentation):
+    """The training sets of all ``trials`` without and with ``augmentation``, from the same window draws."""
     crossval._share_trials(trials)
     try:
         idx = np.arange(len(trials))
         plain = crossval._training_sets(idx, 400, 300, np.random.default_rng(7))
-        slowed = crossval._training_sets(
-            idx, 400, 300, np.random.default_rng(7), stretch=1.8, stretch_rng=np.random.default_rng(9)
-        )
+        return plain, crossval._training_sets(idx, 400, 300, np.random.default_rng(7), **augmentation)
     finally:
         crossval._share_trials([])
+
+
+def test_time_stretch_changes_only_the_estimator_windows(trials):
+    plain, slowed = _plain_and_augmented(trials, stretch=1.8, stretch_rng=np.random.default_rng(9))
     # The same windows' moments: detectors, targets (tau and lambda of the same moment) and normalization untouched.
     for key in ("xd", "yd", "gd", "tau", "lambda", "ge"):
         np.testing.assert_array_equal(plain[key], slowed[key])
@@ -148,7 +151,7 @@ def test_stretched_windows_against_an_independent_construction(trials):
     np.testing.assert_allclose(one, plain, atol=1e-5)
 
 
-def test_final_estimator_records_its_augmentation(trials, tmp_path):
+def test_final_models_record_their_augmentation(trials, tmp_path):
     cfg = CVConfig(
         detector_windows=100,
         estimator_windows=100,
@@ -158,8 +161,69 @@ def test_final_estimator_records_its_augmentation(trials, tmp_path):
         final_window_factor=1.0,
         estimator_amplitude_augmentation=1.2,
         estimator_time_stretch=1.5,
+        detector_force_augmentation=2.5,
     )
     crossval.fit_final_models(trials, cfg, tmp_path, workers=1)
     config = json.loads((tmp_path / "estimator.json").read_text())["training"]["config"]
     assert config["amplitude_augmentation"] == 1.2 and config["time_stretch"] == 1.5
-    assert "time_stretch" not in json.loads((tmp_path / "detector.json").read_text())["training"]["config"]
+    detector = json.loads((tmp_path / "detector.json").read_text())["training"]["config"]
+    assert "time_stretch" not in detector and detector["force_augmentation"] == 2.5
+    assert "force_augmentation" not in config
+
+
+@pytest.mark.parametrize("value", [0.9, 10.5, math.nan, True, "2", None])
+def test_force_augmentation_out_of_range_is_refused(value):
+    with pytest.raises(ConfigError, match="detector_force_augmentation"):
+        CVConfig(detector_force_augmentation=value)
+
+
+def test_force_augmentation_defaults_to_none():
+    assert CVConfig().detector_force_augmentation == 1.0
+    assert CVConfig.quick().detector_force_augmentation == 1.0
+
+
+def test_force_augmentation_scales_only_the_detector_forces(trials):
+    plain, pushed = _plain_and_augmented(trials, force=4.0, force_rng=np.random.default_rng(11))
+    # The same windows at the same steps: estimators, labels and normalization untouched.
+    for key in ("xe", "tau", "lambda", "ge", "yd", "gd"):
+        np.testing.assert_array_equal(plain[key], pushed[key])
+    assert plain["det_norm"] == pushed["det_norm"]
+    mean, std = (np.asarray(v, dtype=np.float64) for v in (plain["det_norm"].mean, plain["det_norm"].std))
+    raw_plain = plain["xd"].astype(np.float64) * std + mean
+    raw_pushed = pushed["xd"].astype(np.float64) * std + mean
+    speed = DETECTOR_WINDOW.features.index("speed_mps")
+    np.testing.assert_allclose(raw_pushed[:, :, speed], raw_plain[:, :, speed], atol=1e-6)
+    factors = []
+    for w in range(len(raw_plain)):
+        forces = raw_plain[w][:, [1, 2]]
+        real = (forces > 0.05).all(axis=1)  # skip samples too small for a ratio (Idle reads about 0 N)
+        ratio = raw_pushed[w][:, [1, 2]][real] / forces[real]
+        if ratio.size:
+            np.testing.assert_allclose(ratio, ratio.flat[0], rtol=2e-3)  # one factor for the window and both forces
+            factors.append(ratio.flat[0])
+    factors = np.asarray(factors)
+    assert len(factors) > 0.5 * len(raw_plain)
+    assert factors.min() >= 1.0 - 1e-3 and factors.max() <= 4.0 + 1e-3
+    # Log-uniform in [1, 4]: about half the windows above the geometric middle, 2.
+    assert 0.35 < np.mean(factors > 2.0) < 0.65
+    assert factors.min() < 1.3 and factors.max() > 3.3
+
+
+def test_force_scaled_windows_against_an_independent_construction(trials):
+    t = trials[0]
+    ends = np.array([0, 5, len(t.t) // 2, len(t.t) - 1])  # the first two reach back before the trial
+    norm = crossval.Normalizer.fit(t.detector)
+    got = crossval._force_scaled_detector_windows(t, ends, norm, 3.0, np.random.default_rng(5))
+    factor = np.exp(np.random.default_rng(5).uniform(0.0, math.log(3.0), len(ends)))
+    idx = window_indices(ends, DETECTOR_WINDOW)
+    for k in range(len(ends)):
+        for j, i in enumerate(idx[k]):
+            v, f_int, f_h = t.detector[max(i, 0)]  # edge padding: the trial's first sample
+            expected = (np.array([v, f_int * factor[k], f_h * factor[k]]) - np.asarray(norm.mean)) / np.asarray(
+                norm.std
+            )
+            np.testing.assert_allclose(got[k, j], expected, rtol=1e-5, atol=1e-5)
+    # With a factor of 1 the construction is the plain windows'.
+    plain = windows(norm(t.detector), ends, DETECTOR_WINDOW, 0)
+    one = crossval._force_scaled_detector_windows(t, ends, norm, 1.0 + 1e-12, np.random.default_rng(5))
+    np.testing.assert_allclose(one, plain, atol=1e-5)

@@ -30,6 +30,16 @@ the per-step features), ||V|| divided by the factor and ||A|| by its square. It 
 that lasts longer than any training trial, which is what the fold that holds out the small targets asks of them (the
 README). Approximate: the sensors' noise is slowed and scaled with the movement. Its factors have a generator of
 their own as well; with both options, a window is stretched first, then scaled.
+
+Optionally too (``detector_force_augmentation`` f > 1; off by default), each training window of the trained detectors
+has its ||F_int|| and ||F_h|| multiplied by one factor k drawn log-uniformly in [1, f] per window, ||V|| unchanged: the
+same movement under an admittance k times heavier (F_int = m dV/dt + b V with m and b times k) against a workpiece k
+times stiffer (F_env with K times k), which takes k times the forces. A ran Driving at b_low, the lowest damping of the
+system, so a controller that drives at a higher one (C1 at b_high = 5 b_low; C3 after its adaptation) asks the
+detector for pushes harder than any of A's Driving; ``docs/analysis/detector_force_study.py`` measures what the
+augmentation does online (the README gives the figures). Approximate: a subject pushing against a heavier robot
+also moves more slowly, which the augmentation does not show, and the sensors' noise is scaled with the forces. Its
+factors have a generator of their own, so the estimators and the evaluation are those of the run without it.
 """
 
 from __future__ import annotations
@@ -53,7 +63,7 @@ from phri_sim.learning.training import DETECTOR_TRAINING, ESTIMATOR_TRAINING, pr
 from phri_sim.metrics import SUBTASK_NAMES, progress_metrics, subtask_metrics
 from phri_sim.parallel import imap_unordered
 
-__all__ = ["CATEGORIES", "CVConfig", "cross_validate", "fit_final_models", "folds"]
+__all__ = ["CATEGORIES", "CVConfig", "cross_validate", "cross_validate_detectors", "fit_final_models", "folds"]
 
 CATEGORIES = ("subject", "lp", "corner", "iod")
 DETECTORS = ("LSTM", "CNN", "MLP")
@@ -62,6 +72,7 @@ TARGETS = {"tau": "t", "lambda": "x"}  # suffixes of the paper's figures
 _KIND = {"LSTM": "lstm", "CNN": "cnn", "MLP": "mlp"}
 AMPLITUDE_AUGMENTATION_MAX = 3.0
 TIME_STRETCH_MAX = 3.0
+FORCE_AUGMENTATION_MAX = 10.0
 
 
 @dataclass(frozen=True)
@@ -82,11 +93,14 @@ class CVConfig:
     """Largest amplitude factor a of the estimators' training windows (1: none); see the module docstring."""
     estimator_time_stretch: float = 1.0
     """Largest time-stretch factor s of the estimators' training windows (1: none); see the module docstring."""
+    detector_force_augmentation: float = 1.0
+    """Largest force factor f of the detectors' training windows (1: none); see the module docstring."""
 
     def __post_init__(self) -> None:
         for name, largest in (
             ("estimator_amplitude_augmentation", AMPLITUDE_AUGMENTATION_MAX),
             ("estimator_time_stretch", TIME_STRETCH_MAX),
+            ("detector_force_augmentation", FORCE_AUGMENTATION_MAX),
         ):
             a = getattr(self, name)
             if isinstance(a, bool) or not isinstance(a, int | float) or not (1.0 <= a <= largest):
@@ -144,6 +158,8 @@ def _training_sets(
     amplitude_rng: np.random.Generator | None = None,
     stretch: float = 1.0,
     stretch_rng: np.random.Generator | None = None,
+    force: float = 1.0,
+    force_rng: np.random.Generator | None = None,
 ) -> dict:
     trials = [_TRIALS[i] for i in train_idx]
     det_norm = Normalizer.fit(np.vstack([t.detector[::10] for t in trials]))
@@ -153,7 +169,10 @@ def _training_sets(
     xd, yd, gd, xe, ye_tau, ye_lam, ge = [], [], [], [], [], [], []
     for g, t in enumerate(trials):
         ends = rng.integers(0, len(t.t), per_det)
-        xd.append(windows(det_norm(t.detector), ends, DETECTOR_WINDOW, 0))
+        if force > 1.0:
+            xd.append(_force_scaled_detector_windows(t, ends, det_norm, force, force_rng))
+        else:
+            xd.append(windows(det_norm(t.detector), ends, DETECTOR_WINDOW, 0))
         yd.append(t.phase[ends])
         gd.append(np.full(per_det, g))
         ends = rng.integers(t.start, t.stop, per_est)
@@ -176,6 +195,20 @@ def _training_sets(
         "ge": np.concatenate(ge),
         "dtw_sequences": [est_norm(t.estimator[t.start : t.stop]) for t in trials],
     }
+
+
+_FORCE_FEATURES = [DETECTOR_WINDOW.features.index(name) for name in ("fint_n", "fh_n")]
+
+
+def _force_scaled_detector_windows(
+    t: TrialArrays, ends: np.ndarray, norm: Normalizer, force: float, rng: np.random.Generator
+) -> np.ndarray:
+    """Detector windows ending at ``ends`` with ||F_int|| and ||F_h|| multiplied by a factor log-uniform in
+    [1, ``force``] per window, before normalization (edge padding repeats the scaled first sample)."""
+    raw = windows(t.detector, ends, DETECTOR_WINDOW, 0)
+    factor = np.exp(rng.uniform(0.0, math.log(force), len(ends))).astype(np.float32)
+    raw[:, :, _FORCE_FEATURES] *= factor[:, None, None]
+    return norm(raw)
 
 
 def _augmented_estimator_windows(
@@ -246,9 +279,8 @@ def _timed_predict(net, x, task) -> tuple[np.ndarray, float]:
     return out, time.perf_counter() - start
 
 
-def _fold_job(job: tuple) -> tuple[list[dict], dict]:
-    category, value, test_idx, cfg = job
-    torch.set_num_threads(1)
+def _fold_training_sets(category: str, value, test_idx: np.ndarray, cfg: CVConfig) -> tuple[int, dict]:
+    """The fold's seed and its training sets (every model's windows, from the trials outside ``test_idx``)."""
     fold_seed = _seed(cfg.seed, category, value)
     rng = np.random.default_rng(fold_seed)
     test = set(test_idx.tolist())
@@ -262,13 +294,56 @@ def _fold_job(job: tuple) -> tuple[list[dict], dict]:
         np.random.default_rng(_seed(cfg.seed, category, value, "amplitude")),
         cfg.estimator_time_stretch,
         np.random.default_rng(_seed(cfg.seed, category, value, "stretch")),
+        cfg.detector_force_augmentation,
+        np.random.default_rng(_seed(cfg.seed, category, value, "force")),
     )
+    return fold_seed, data
+
+
+def _train_detectors(names, data: dict, cfg: CVConfig, fold_seed: int, nets: dict, timing: dict) -> None:
+    for name in names:  # each seeded by its place in DETECTORS, whichever of them are trained
+        nets[("subtask", name)], timing[f"{name} subtask"] = _train_net(
+            name, "subtask", data["xd"], data["yd"], data["gd"], cfg, fold_seed + DETECTORS.index(name)
+        )
+
+
+def _detector_rows(t: TrialArrays, names, nets: dict, data: dict, category, value, cfg, infer: dict) -> list[dict]:
+    """The detectors' metrics on one held-out trial (and their inference times into ``infer``)."""
+    ends = np.arange(0, len(t.t), cfg.detector_eval_every)
+    xd = windows(data["det_norm"](t.detector), ends, DETECTOR_WINDOW, 0)
+    rows: list[dict] = []
+    for name in names:
+        probs, secs = _timed_predict(nets[("subtask", name)], xd, "subtask")
+        infer.setdefault(f"{name} subtask", []).append(secs / len(xd))
+        m = subtask_metrics(t.t[ends], t.phase[ends], probs.argmax(axis=1)).as_dict()
+        rows += [_row(t, category, value, "subtask", name, k, v) for k, v in m.items()]
+    return rows
+
+
+def _detector_fold_job(job: tuple) -> tuple[list[dict], dict]:
+    """One fold of :func:`cross_validate_detectors`: the named detectors only."""
+    category, value, test_idx, cfg, names = job
+    torch.set_num_threads(1)
+    fold_seed, data = _fold_training_sets(category, value, test_idx, cfg)
+    timing: dict = {}
+    nets: dict = {}
+    _train_detectors(names, data, cfg, fold_seed, nets, timing)
+    infer: dict[str, list[float]] = {}
+    rows: list[dict] = []
+    for i in test_idx:
+        rows += _detector_rows(_TRIALS[i], names, nets, data, category, value, cfg, infer)
+    for key, values in infer.items():
+        timing.setdefault(key, {})["inference_us_per_window"] = 1e6 * float(np.mean(values))
+    return rows, {"category": category, "fold": str(value), "models": timing}
+
+
+def _fold_job(job: tuple) -> tuple[list[dict], dict]:
+    category, value, test_idx, cfg = job
+    torch.set_num_threads(1)
+    fold_seed, data = _fold_training_sets(category, value, test_idx, cfg)
     timing: dict = {}
     nets = {}
-    for k, name in enumerate(DETECTORS):
-        nets[("subtask", name)], timing[f"{name} subtask"] = _train_net(
-            name, "subtask", data["xd"], data["yd"], data["gd"], cfg, fold_seed + k
-        )
+    _train_detectors(DETECTORS, data, cfg, fold_seed, nets, timing)
     for k, name in enumerate(ESTIMATOR_NETS):
         for j, target in enumerate(TARGETS):
             nets[(target, name)], timing[f"{name} {target}"] = _train_net(
@@ -292,13 +367,7 @@ def _fold_job(job: tuple) -> tuple[list[dict], dict]:
     rows: list[dict] = []
     for i in test_idx:
         t = _TRIALS[i]
-        ends = np.arange(0, len(t.t), cfg.detector_eval_every)
-        xd = windows(data["det_norm"](t.detector), ends, DETECTOR_WINDOW, 0)
-        for name in DETECTORS:
-            probs, secs = _timed_predict(nets[("subtask", name)], xd, "subtask")
-            infer.setdefault(f"{name} subtask", []).append(secs / len(xd))
-            m = subtask_metrics(t.t[ends], t.phase[ends], probs.argmax(axis=1)).as_dict()
-            rows += [_row(t, category, value, "subtask", name, k, v) for k, v in m.items()]
+        rows += _detector_rows(t, DETECTORS, nets, data, category, value, cfg, infer)
         ends = _driving_ends(t, cfg.estimator_eval_every)
         norm_est = data["est_norm"](t.estimator)
         xe = windows(norm_est, ends, ESTIMATOR_WINDOW, t.start)
@@ -375,21 +444,45 @@ def cross_validate(
     trials: list[TrialArrays], cfg: CVConfig, *, workers: int | None = None, progress: bool = True
 ) -> tuple[pd.DataFrame, list[dict]]:
     """Run every fold of every category; returns (one row per trial x model x category x metric, timings)."""
+    jobs = [("fold", j) for j in _fold_jobs(trials, cfg)]
+    chunks = np.array_split(np.arange(len(trials)), max(1, math.ceil(len(trials) / 50)))
+    return _run_jobs(trials, jobs + [("mj", (c, cfg)) for c in chunks], workers, progress)
+
+
+def cross_validate_detectors(
+    trials: list[TrialArrays],
+    cfg: CVConfig,
+    names: tuple[str, ...] = ("LSTM",),
+    *,
+    workers: int | None = None,
+    progress: bool = True,
+) -> tuple[pd.DataFrame, list[dict]]:
+    """The detectors ``names`` alone (some of ``DETECTORS``), fold by fold as :func:`cross_validate` trains and scores
+    them: the same windows, seeds and rows, in a fraction of its time (no estimator is trained)."""
+    unknown = set(names) - set(DETECTORS)
+    if unknown or not names:
+        raise ConfigError(f"detectors must be some of {DETECTORS}, not {tuple(names)!r}")
+    jobs = [("detectors", (*j, tuple(names))) for j in _fold_jobs(trials, cfg)]
+    return _run_jobs(trials, jobs, workers, progress)
+
+
+def _fold_jobs(trials: list[TrialArrays], cfg: CVConfig) -> list[tuple]:
+    jobs = [
+        (category, value, test_idx, cfg) for category in cfg.categories for value, test_idx in folds(trials, category)
+    ]
+    jobs.sort(key=lambda j: -(len(trials) - len(j[2])))  # biggest training sets first
+    return jobs
+
+
+def _run_jobs(trials: list[TrialArrays], jobs: list[tuple], workers, progress) -> tuple[pd.DataFrame, list[dict]]:
     global _TRIALS
     _TRIALS = trials
-    jobs: list[tuple] = []
-    for category in cfg.categories:
-        for value, test_idx in folds(trials, category):
-            jobs.append((category, value, test_idx, cfg))
-    jobs.sort(key=lambda j: -(len(trials) - len(j[2])))  # biggest training sets first
-    chunks = np.array_split(np.arange(len(trials)), max(1, math.ceil(len(trials) / 50)))
-    all_jobs = [("fold", j) for j in jobs] + [("mj", (c, cfg)) for c in chunks]
     rows: list[dict] = []
     timings: list[dict] = []
     for _, (r, timing) in sorted(
         imap_unordered(
             _dispatch,
-            all_jobs,
+            jobs,
             workers=workers,
             desc="cross-validation",
             unit="job",
@@ -408,9 +501,12 @@ def cross_validate(
     return frame.reset_index(drop=True), timings
 
 
+_JOBS = {"fold": _fold_job, "detectors": _detector_fold_job, "mj": _mj_job}
+
+
 def _dispatch(job):
     kind, payload = job
-    return _fold_job(payload) if kind == "fold" else _mj_job(payload)
+    return _JOBS[kind](payload)
 
 
 def fit_final_models(
@@ -443,6 +539,8 @@ def _final_job(job) -> tuple[str, dict]:
         np.random.default_rng(_seed(seed, "amplitude")),
         cfg.estimator_time_stretch,
         np.random.default_rng(_seed(seed, "stretch")),
+        cfg.detector_force_augmentation,
+        np.random.default_rng(_seed(seed, "force")),
     )
     info = {"trials": len(_TRIALS), "run": run_info}
     # The deployed pair: the LSTM subtask detector and the CNN trajectory-progress estimator.
@@ -456,7 +554,7 @@ def _final_job(job) -> tuple[str, dict]:
     augmentation = (
         {"amplitude_augmentation": cfg.estimator_amplitude_augmentation, "time_stretch": cfg.estimator_time_stretch}
         if which == "estimator"
-        else {}
+        else {"force_augmentation": cfg.detector_force_augmentation}
     )
     save_model(
         folder,

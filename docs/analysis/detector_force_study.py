@@ -1,0 +1,302 @@
+"""What a force augmentation of the subtask detector's training windows does offline and online.
+
+A ran Driving at b_low = 100 Ns/m, the lowest damping of the system. C1 drives at b_high = 500 Ns/m and C3 does
+after its adaptation, and there the subjects push harder than in any of A's Driving; the LSTM detector reads part of
+that Driving as Contact (the README, "Detection at high damping"). ``CVConfig.detector_force_augmentation`` f
+(:mod:`phri_sim.learning.crossval`) multiplies each detector training window's ||F_int|| and ||F_h|| by a factor
+log-uniform in [1, f]: the same movement under a k times heavier admittance against a k times stiffer workpiece.
+This script, for an Experiment A run and one f:
+
+1. trains the deployed models again on all of A with the run's settings and f (``OUT/models``); the estimator's
+   windows do not depend on f, so its weights must come out the run's: the script checks that, and stops if they
+   do not (another version of the code made the run);
+2. unless ``--no-cv``, cross-validates the LSTM detector again in ``--categories`` (all four by default) with f and
+   compares it with the run's ``cv_results.parquet`` (``OUT/cv_detector.parquet``; with f = 1 its rows are the
+   run's);
+3. runs Experiments B and C (``--online``) with those models (``OUT/B``, ``OUT/C``; ``run_experiment --models
+   OUT/models --skip-existing``; their quick subsets for a quick A) and compares them with the runs made with the
+   run's models (``--baseline-b``, ``--baseline-c``, default ``runs/B`` and ``runs/C``, or ``runs/B-quick`` and
+   ``runs/C-quick``).
+
+::
+
+    python docs/analysis/detector_force_study.py runs/A --out runs/A-force5 --force 5
+
+It prints, offline, the LSTM detector's median accuracy, weighted F1, concurrency and fluctuation per category in
+the run and in the study; online, for each experiment, the pooled accuracy and weighted F1 (per controller too), the
+confusion matrix's rows in both, the estimator's R^2 over C3's scored steps and before the adaptation, the C3 trials
+adapted before Contact, the median time from the onset of Driving to the detector's first Driving in C3's trials
+(negative: during the hold, where the estimator starts counting) and the number of those trials where it came more
+than 0.5 s early, and the effort and oscillation reductions; it draws the confusion matrices and regressions of both
+(``--figure``, default ``OUT/cm_regression.png``).
+``OUT/study.json`` records the settings: a second call with the same ones reuses the models and the cross-validation,
+one with others is refused unless ``--overwrite``. About 1 min for the models, 5 for the cross-validation of the full
+A and 2 for B and C on 2 cores. On an error it prints one line and exits with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from phri_sim.data import atomic_write_json, atomic_write_parquet, load_run, read_cv_results
+from phri_sim.errors import PhriSimError
+from phri_sim.learning.crossval import CATEGORIES, CVConfig, cross_validate_detectors, fit_final_models
+from phri_sim.learning.dataset import load_trial_arrays
+from phri_sim.metrics import SUBTASK_NAMES
+
+DETECTOR_METRICS = ("accuracy", "weighted_f1", "concurrency", "fluctuation_hz")
+DRIVING = SUBTASK_NAMES.index("Driving")
+EARLY_S = 0.5
+"""A C3 trial whose Driving the controller received more than this before its onset [s] is counted apart: its
+estimator counts that much of the hold as movement."""
+
+
+def study_config(run, force: float) -> CVConfig:
+    """The run's own cross-validation settings with ``detector_force_augmentation`` = ``force``."""
+    stored = run.summary.get("cross_validation", {}).get("config")
+    if not isinstance(stored, dict):
+        raise PhriSimError(f"{run.path}: no cross-validation settings in summary.json (an Experiment A run?)")
+    names = {f.name for f in dataclasses.fields(CVConfig)}
+    kept = {k: v for k, v in stored.items() if k in names}
+    if kept.get("detector_force_augmentation", 1.0) != 1.0:
+        raise PhriSimError(f"{run.path}: its detector was already trained with a force augmentation")
+    try:
+        return CVConfig(
+            **kept | {"categories": tuple(kept.get("categories", CATEGORIES)), "detector_force_augmentation": force}
+        )
+    except (TypeError, ValueError) as exc:  # ConfigError is a PhriSimError; a field of another version is not
+        raise PhriSimError(f"{run.path}: its cross-validation settings do not fit this version: {exc}") from exc
+
+
+def _sha(models: Path, name: str) -> str:
+    try:
+        return json.loads((models / f"{name}.json").read_text())["weights_sha256"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise PhriSimError(f"{models}: cannot read {name}.json ({exc})") from exc
+
+
+def study_models(run_dir: Path, out: Path, force: float, workers: int | None, overwrite: bool) -> Path:
+    """``OUT/models``: the deployed pair trained on all of A with the run's settings and ``force`` (reused when
+    ``OUT/study.json`` has the same settings).
+
+    Raises:
+        PhriSimError: not an A run with models; ``out`` holds a study with other settings; the estimator does not
+            come out the run's.
+    """
+    run = load_run(run_dir)
+    cfg = study_config(run, force)
+    settings = {
+        "run": str(Path(run_dir).resolve()),
+        "config": dataclasses.asdict(cfg) | {"categories": list(cfg.categories)},
+    }
+    record, models = out / "study.json", out / "models"
+    if record.is_file() and not overwrite:
+        if json.loads(record.read_text()) != settings:
+            raise PhriSimError(f"{out} holds a study with other settings ({record}); --overwrite replaces it")
+        if (models / "detector.json").is_file() and (models / "estimator.json").is_file():
+            print(f"reusing {models} (--overwrite trains them again)")
+            return models
+    if overwrite and out.exists():
+        if (out / "run.json").exists() or out.resolve() == Path(run_dir).resolve():
+            raise PhriSimError(
+                f"--out {out} is a run's folder, which --overwrite would delete: give a folder of its own"
+            )
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    record.unlink(missing_ok=True)  # the settings last: an interrupted study leaves nothing to reuse
+    fit_final_models(
+        load_trial_arrays(run),
+        cfg,
+        models,
+        workers=workers,
+        run_info={"run": str(run_dir), "seed": cfg.seed, "quick": bool(run.summary.get("quick", False))},
+    )
+    if _sha(models, "estimator") != _sha(Path(run_dir) / "models", "estimator"):
+        raise PhriSimError(
+            f"the estimator trained in {models} differs from {Path(run_dir) / 'models'}: the run was made by another "
+            "version of the code or with other settings, so the study would not isolate the detector"
+        )
+    atomic_write_json(record, settings)
+    return models
+
+
+def study_cv(
+    run_dir: Path, out: Path, force: float, categories, workers: int | None
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(the run's LSTM detector rows, the study's) in ``categories``; the study's are computed or read from ``out``
+    (call :func:`study_models` first: it checks ``out``'s settings)."""
+    run = load_run(run_dir)
+    baseline = read_cv_results(Path(run_dir) / "cv_results.parquet")
+    baseline = baseline[(baseline.model == "LSTM") & baseline.category.isin(categories)]
+    path = out / "cv_detector.parquet"
+    study = read_cv_results(path) if path.is_file() else None
+    if study is None or not set(categories) <= set(study.category):
+        cfg = dataclasses.replace(study_config(run, force), categories=tuple(categories))
+        study, _ = cross_validate_detectors(load_trial_arrays(run), cfg, ("LSTM",), workers=workers)
+        atomic_write_parquet(study, path)
+    else:
+        print(f"reusing {path}")
+    return baseline, study[study.category.isin(categories)]
+
+
+def compare_cv(baseline: pd.DataFrame, study: pd.DataFrame) -> pd.DataFrame:
+    """Median over held-out trials of each detector metric, per category: run, study and change."""
+    med = {
+        label: f[f.metric.isin(DETECTOR_METRICS)].groupby(["category", "metric"]).value.median()
+        for label, f in (("run", baseline), ("study", study))
+    }
+    table = pd.DataFrame(med)
+    table["change"] = table["study"] - table["run"]
+    return table
+
+
+def run_online(name: str, models: Path, out: Path, workers: int | None, quick: bool = False) -> Path:
+    """Experiment ``name`` (its quick subset if ``quick``) with ``models`` in ``out`` (kept if it exists with the same
+    models)."""
+    from phri_sim.run_experiment import main as run_experiment
+
+    argv = [name, "--models", str(models), "--out", str(out), "--skip-existing", "--no-progress"]
+    argv += ["--quick"] if quick else []
+    if workers is not None:
+        argv += ["--workers", str(workers)]
+    if run_experiment(argv) != 0:
+        raise PhriSimError(f"Experiment {name} with {models} failed (the line above says why)")
+    return out
+
+
+def detection_onset_s(run) -> list[float]:
+    """Per completed C3 trial, the first step the controller received Driving minus the onset of Driving [s]
+    (negative: during the hold); NaN where Driving was never received."""
+    out = []
+    for trial_id in run.ok_trials.query("controller == 'C3'").trial_id:
+        s = run.signals(trial_id, ["t", "phase", "phase_pred"])
+        truth = np.flatnonzero(s.phase.to_numpy() == DRIVING)
+        read = np.flatnonzero(s.phase_pred.to_numpy() == DRIVING)
+        out.append(float(s.t.iloc[read[0]] - s.t.iloc[truth[0]]) if read.size and truth.size else float("nan"))
+    return out
+
+
+def online_figures(run_dir: Path) -> dict:
+    """The figures the study compares, from a B or C run's ``summary.json`` and signals."""
+    run = load_run(run_dir)
+    online = run.summary.get("online")
+    if not isinstance(online, dict) or "confusion" not in online:
+        raise PhriSimError(f"{run_dir}: no online section in summary.json (a B or C run?)")
+    confusion = np.asarray(online["confusion"], dtype=float)
+    rows = confusion / np.maximum(confusion.sum(axis=1, keepdims=True), 1)
+    reductions = online.get("reductions", {})
+    onset = detection_onset_s(run)
+    tests = {(t["metric"], t["a"], t["b"]): t for t in online.get("tests", [])}
+    osc = tests.get(("osc_peak", "C2", "C3"), {})
+    return {
+        "accuracy": online["accuracy"],
+        "weighted_f1": online["weighted_f1"],
+        "by_controller": {c["controller"]: c["accuracy"] for c in online.get("by_controller", [])},
+        "confusion_rows": rows,
+        "r2": online.get("r2"),
+        "r2_before_adaptation": online.get("r2_before_adaptation"),
+        "adapted": f"{online.get('adapted_trials')} of {online.get('c3_trials_reaching_contact')}",
+        "onset_s": float(np.nanmedian(onset)),
+        "early_trials": int(np.sum(np.asarray(onset) < -EARLY_S)),
+        "effort": reductions.get("effort_reduction_c3_vs_c1", {}).get("median"),
+        "oscillation": reductions.get("oscillation_reduction_c3_vs_c2", {}).get("median"),
+        "oscillation_p": osc.get("p_bonferroni"),
+    }
+
+
+def print_online(name: str, base: dict, new: dict) -> None:
+    def pct(v):
+        return "-" if v is None or (isinstance(v, float) and np.isnan(v)) else f"{100 * v:.1f} %"
+
+    print(f"\nExperiment {name}: run with the run's models / with the study's")
+    print(f"  accuracy (pooled)        {pct(base['accuracy'])} / {pct(new['accuracy'])}")
+    print(f"  weighted F1              {base['weighted_f1']:.3f} / {new['weighted_f1']:.3f}")
+    for c in base["by_controller"]:
+        print(f"  accuracy under {c}        {pct(base['by_controller'][c])} / {pct(new['by_controller'].get(c))}")
+    for i, true in enumerate(SUBTASK_NAMES):
+        cells = ", ".join(
+            f"{read} {100 * base['confusion_rows'][i, j]:.1f} / {100 * new['confusion_rows'][i, j]:.1f} %"
+            for j, read in enumerate(SUBTASK_NAMES)
+        )
+        print(f"  true {true} read as: {cells}")
+    print(f"  estimator R^2 (C3)       {base['r2']:.3f} / {new['r2']:.3f}")
+    print(f"  ... before the adaptation {base['r2_before_adaptation']:.3f} / {new['r2_before_adaptation']:.3f}")
+    print(f"  C3 adapted before Contact {base['adapted']} / {new['adapted']}")
+    print(f"  C3 Driving received, from its onset (median) {base['onset_s']:+.3f} / {new['onset_s']:+.3f} s")
+    print(f"  C3 trials with Driving received > {EARLY_S:g} s early {base['early_trials']} / {new['early_trials']}")
+    if base["effort"] is not None:
+        print(f"  effort, C3 vs C1         -{pct(base['effort'])} / -{pct(new['effort'])}")
+        print(
+            f"  oscillation, C3 vs C2    -{pct(base['oscillation'])} (p_Bonf {base['oscillation_p']:.2g}) / "
+            f"-{pct(new['oscillation'])} (p_Bonf {new['oscillation_p']:.2g})"
+        )
+
+
+def draw_figure(pairs: list[tuple[str, Path, Path]], force: float, path: Path) -> Path:
+    """The confusion matrices and regressions of each experiment with the run's models and with the study's, one row
+    each (``pairs``: name, baseline run, study run), written to ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from phri_sim.plotting import plot_cm_regression_compare
+
+    runs = {}
+    for name, baseline, new in pairs:
+        runs[f"{name}, Table III's detector"] = load_run(baseline)
+        runs[f"{name}, detector with forces x [1, {force:g}]"] = load_run(new)
+    fig = plot_cm_regression_compare(runs)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run", type=Path, help="an Experiment A run folder with its models and cv_results.parquet")
+    p.add_argument("--out", type=Path, required=True, help="folder for the study's models and runs")
+    p.add_argument("--force", type=float, required=True, help="largest force factor f (1 for none)")
+    p.add_argument("--categories", nargs="+", choices=CATEGORIES, default=list(CATEGORIES))
+    p.add_argument("--no-cv", action="store_true", help="skip the detector's cross-validation")
+    p.add_argument(
+        "--online", nargs="*", choices=["B", "C"], default=["B", "C"], help="experiments to run (default B C)"
+    )
+    p.add_argument("--baseline-b", type=Path, default=None, help="B with the run's models (default runs/B[-quick])")
+    p.add_argument("--baseline-c", type=Path, default=None, help="C with the run's models (default runs/C[-quick])")
+    p.add_argument("--figure", type=Path, default=None, help="the figure's path (default OUT/cm_regression.png)")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--overwrite", action="store_true", help="start the study in OUT again")
+    args = p.parse_args(argv)
+    try:
+        models = study_models(args.run, args.out, args.force, args.workers, args.overwrite)
+        if not args.no_cv:
+            table = compare_cv(*study_cv(args.run, args.out, args.force, args.categories, args.workers))
+            print(f"\nLSTM detector of {args.run} (run) and trained with force augmentation f = {args.force:g} (study)")
+            print("(median over held-out trials)\n")
+            with pd.option_context("display.width", 200, "display.max_rows", 100):
+                print(table.round(4))
+        quick = bool(load_run(args.run).summary.get("quick", False))  # a quick A: the quick B and C
+        given = {"B": args.baseline_b, "C": args.baseline_c}
+        pairs = []
+        for name in args.online:
+            baseline = given[name] or Path("runs") / (f"{name}-quick" if quick else name)
+            new = run_online(name, models, args.out / name, args.workers, quick)
+            print_online(name, online_figures(baseline), online_figures(new))
+            pairs.append((name, baseline, new))
+        if pairs:
+            print(f"\nfigure: {draw_figure(pairs, args.force, args.figure or args.out / 'cm_regression.png')}")
+    except PhriSimError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
