@@ -199,16 +199,52 @@ def test_detector_force_study_trains_runs_and_compares(quick_runs, tmp_path, cap
     assert meta["training"]["config"]["force_augmentation"] == 3.0
     cv = pd.read_parquet(out / "cv_detector.parquet")
     assert set(cv.model) == {"LSTM"} and set(cv.category) == {"corner"}
-    # Called again it reuses what it made; with other settings it refuses and keeps it.
+    # Called again it reuses what it made, and finishes a run that was interrupted (here: before its trials table);
+    # with other settings it refuses and keeps it.
+    (out / "B" / "trials.parquet").unlink()
     assert study.main(argv) == 0
-    assert "reusing" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "reusing" in printed and "kept from the interrupted run, none simulated" in printed
+    assert (out / "B" / "trials.parquet").is_file()
     before = (out / "models" / "detector.pt").read_bytes()
     assert study.main([*argv[:4], "2", *argv[5:]]) == 2
     assert "other settings" in capsys.readouterr().err
     assert (out / "models" / "detector.pt").read_bytes() == before
-    # Not an A run; an --out that is a run's folder is not deleted by --overwrite.
+    # --overwrite deletes the study's outputs in its folder, nothing else.
+    (out / "notes.txt").write_text("mine")
+    assert study.main([*argv[:4], "2", "--no-cv", "--online", "--overwrite"]) == 0
+    assert (out / "notes.txt").read_text() == "mine"
+    assert not (out / "B").exists() and not (out / "cv_detector.parquet").exists()
+    assert json.loads((out / "study.json").read_text())["config"]["detector_force_augmentation"] == 2.0
+
+
+def test_detector_force_study_refuses_what_it_could_damage_or_misread(quick_runs, tmp_path, capsys):
+    study = _script("detector_force_study")
+    a = str(quick_runs["A"])
+
+    def refused(*args, message):
+        assert study.main([a, "--force", "2", "--no-cv", *args]) == 2
+        assert message in capsys.readouterr().err
+
+    # Not an A run.
     assert study.main([str(quick_runs["B"]), "--out", str(tmp_path / "b"), "--force", "2"]) == 2
     assert "no cross-validation settings" in capsys.readouterr().err
-    assert study.main([str(quick_runs["A"]), "--out", str(out / "B"), "--force", "2", "--overwrite"]) == 2
-    assert "a run's folder" in capsys.readouterr().err
-    assert (out / "B" / "trials.parquet").is_file()
+    # An --out that is a run's folder, holds the A run, or is someone else's folder: refused, even with --overwrite.
+    refused("--out", str(quick_runs["B"]), "--online", "--overwrite", message="a run's folder")
+    assert (quick_runs["B"] / "trials.parquet").is_file()
+    refused("--out", str(quick_runs["A"].parent), "--online", "--overwrite", message="which the study reads")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "B").mkdir()
+    refused("--out", str(mine), "--online", "--overwrite", message="no study.json")
+    assert (mine / "B").is_dir()
+    # A baseline that is another experiment, or B made with other models: refused before anything is trained.
+    out = tmp_path / "study"
+    refused("--out", str(out), "--online", "B", "--baseline-b", str(quick_runs["C"]), message="not an Experiment B")
+    other = tmp_path / "B-other"
+    shutil.copytree(quick_runs["B"], other)
+    summary = json.loads((other / "summary.json").read_text())
+    summary["online"]["models_sha256"]["detector"] = "0" * 64
+    (other / "summary.json").write_text(json.dumps(summary))
+    refused("--out", str(out), "--online", "B", "--baseline-b", str(other), message="not run with the models")
+    assert not out.exists()

@@ -29,9 +29,13 @@ adapted before Contact, the median time from the onset of Driving to the detecto
 (negative: during the hold, where the estimator starts counting) and the number of those trials where it came more
 than 0.5 s early, and the effort and oscillation reductions; it draws the confusion matrices and regressions of both
 (``--figure``, default ``OUT/cm_regression.png``).
-``OUT/study.json`` records the settings: a second call with the same ones reuses the models and the cross-validation,
-one with others is refused unless ``--overwrite``. About 1 min for the models, 5 for the cross-validation of the full
-A and 2 for B and C on 2 cores. On an error it prints one line and exits with code 2.
+``OUT/study.json`` records the settings: a second call with the same ones reuses the models, the cross-validation and
+the runs (an interrupted B or C is finished), one with others is refused unless ``--overwrite``, which deletes the
+study's own outputs in OUT (:data:`STUDY_OUTPUTS`) and nothing else. An OUT that is a run's folder, holds the A
+run or a baseline, or holds files but no ``study.json`` is refused, and so is a baseline not made with the A run's
+models and seed, before anything is trained. About 40 s
+for the models, 3 min for the cross-validation of the full A and 1.5 min for B and C on 2 cores (6 min in all). On
+an error it prints one line and exits with code 2.
 """
 
 from __future__ import annotations
@@ -83,35 +87,69 @@ def _sha(models: Path, name: str) -> str:
         raise PhriSimError(f"{models}: cannot read {name}.json ({exc})") from exc
 
 
-def study_models(run_dir: Path, out: Path, force: float, workers: int | None, overwrite: bool) -> Path:
-    """``OUT/models``: the deployed pair trained on all of A with the run's settings and ``force`` (reused when
-    ``OUT/study.json`` has the same settings).
+STUDY_OUTPUTS = ("study.json", "models", "cv_detector.parquet", "B", "C", "cm_regression.png")
+"""What the study writes into OUT: all that ``--overwrite`` deletes there."""
+
+
+def _read_settings(record: Path) -> dict:
+    try:
+        return json.loads(record.read_text())
+    except (OSError, ValueError) as exc:
+        raise PhriSimError(f"{record} cannot be read ({exc}); --overwrite starts the study again") from exc
+
+
+def _check_out(run_dir: Path, out: Path, baselines: list[Path]) -> None:
+    """Refuse an OUT that is a file or a run's folder, or that holds the A run or a baseline."""
+    if out.exists() and not out.is_dir():
+        raise PhriSimError(f"--out {out} is a file, not a folder")
+    if (out / "run.json").exists():
+        raise PhriSimError(f"--out {out} is a run's folder: give the study a folder of its own")
+    for inside in [Path(run_dir), *baselines]:
+        if inside.resolve().is_relative_to(out.resolve()):
+            raise PhriSimError(f"--out {out} holds {inside}, which the study reads: give a folder of its own")
+
+
+def study_models(
+    run_dir: Path, out: Path, force: float, workers: int | None, overwrite: bool, baselines: list[Path] = ()
+) -> Path:
+    """``OUT/models``: the deployed pair trained on all of A with the run's settings and ``force``.
+
+    ``OUT/study.json`` (its settings) is written first: OUT is the study's folder from then on. A second call with the
+    same settings reuses the models (or trains them, if they are not complete); one with other settings is refused.
+    ``overwrite`` deletes :data:`STUDY_OUTPUTS` in a study's folder first, nothing else; a folder that holds files but
+    no ``study.json`` is not a study's and is refused.
 
     Raises:
-        PhriSimError: not an A run with models; ``out`` holds a study with other settings; the estimator does not
-            come out the run's.
+        PhriSimError: not an A run with models; ``out`` is a file or a run's folder, holds the run or a baseline, is
+            not a study's folder, holds a study with other settings; the estimator does not come out the run's.
     """
     run = load_run(run_dir)
     cfg = study_config(run, force)
+    run_estimator = _sha(Path(run_dir) / "models", "estimator")  # before anything is deleted or trained
+    _check_out(run_dir, out, list(baselines))
     settings = {
         "run": str(Path(run_dir).resolve()),
         "config": dataclasses.asdict(cfg) | {"categories": list(cfg.categories)},
     }
     record, models = out / "study.json", out / "models"
-    if record.is_file() and not overwrite:
-        if json.loads(record.read_text()) != settings:
+    if not record.is_file() and out.is_dir() and any(out.iterdir()):
+        raise PhriSimError(f"--out {out} holds files but no study.json, so it is not a study's folder: give another")
+    if record.is_file() and overwrite:
+        for name in STUDY_OUTPUTS:
+            path = out / name
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+            else:
+                path.unlink(missing_ok=True)
+    elif record.is_file():
+        if _read_settings(record) != settings:
             raise PhriSimError(f"{out} holds a study with other settings ({record}); --overwrite replaces it")
         if (models / "detector.json").is_file() and (models / "estimator.json").is_file():
             print(f"reusing {models} (--overwrite trains them again)")
             return models
-    if overwrite and out.exists():
-        if (out / "run.json").exists() or out.resolve() == Path(run_dir).resolve():
-            raise PhriSimError(
-                f"--out {out} is a run's folder, which --overwrite would delete: give a folder of its own"
-            )
-        shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
-    record.unlink(missing_ok=True)  # the settings last: an interrupted study leaves nothing to reuse
+    atomic_write_json(record, settings)
+    shutil.rmtree(models, ignore_errors=True)  # what an interrupted training left
     fit_final_models(
         load_trial_arrays(run),
         cfg,
@@ -119,12 +157,12 @@ def study_models(run_dir: Path, out: Path, force: float, workers: int | None, ov
         workers=workers,
         run_info={"run": str(run_dir), "seed": cfg.seed, "quick": bool(run.summary.get("quick", False))},
     )
-    if _sha(models, "estimator") != _sha(Path(run_dir) / "models", "estimator"):
+    if _sha(models, "estimator") != run_estimator:
+        shutil.rmtree(models)  # not to be reused
         raise PhriSimError(
             f"the estimator trained in {models} differs from {Path(run_dir) / 'models'}: the run was made by another "
             "version of the code or with other settings, so the study would not isolate the detector"
         )
-    atomic_write_json(record, settings)
     return models
 
 
@@ -158,13 +196,17 @@ def compare_cv(baseline: pd.DataFrame, study: pd.DataFrame) -> pd.DataFrame:
     return table
 
 
-def run_online(name: str, models: Path, out: Path, workers: int | None, quick: bool = False) -> Path:
-    """Experiment ``name`` (its quick subset if ``quick``) with ``models`` in ``out`` (kept if it exists with the same
-    models)."""
+def run_online(name: str, models: Path, out: Path, seed: int, workers: int | None, quick: bool = False) -> Path:
+    """Experiment ``name`` (its quick subset if ``quick``) with ``models`` and ``seed`` in ``out``: made, finished if
+    it was interrupted, or kept if it is complete (``run_experiment`` refuses one made with other models)."""
     from phri_sim.run_experiment import main as run_experiment
 
-    argv = [name, "--models", str(models), "--out", str(out), "--skip-existing", "--no-progress"]
+    argv = [name, "--models", str(models), "--out", str(out), "--seed", str(seed), "--no-progress"]
     argv += ["--quick"] if quick else []
+    if (out / "trials.parquet").is_file():
+        argv.append("--skip-existing")  # complete: kept (refused if made with other models)
+    elif (out / "run.json").is_file():
+        argv.append("--resume")  # interrupted: finished
     if workers is not None:
         argv += ["--workers", str(workers)]
     if run_experiment(argv) != 0:
@@ -172,9 +214,21 @@ def run_online(name: str, models: Path, out: Path, workers: int | None, quick: b
     return out
 
 
+def check_baseline(path: Path, name: str, run_dir: Path, seed: int) -> None:
+    """Refuse a baseline that is not ``name`` run with the A run's models and seed."""
+    run = load_run(path)
+    online = run.summary.get("online")
+    if not isinstance(online, dict) or run.summary.get("experiment") != name:
+        raise PhriSimError(f"{path}: not an Experiment {name} run with the learned models")
+    if online.get("models_sha256") != {n: _sha(Path(run_dir) / "models", n) for n in ("detector", "estimator")}:
+        raise PhriSimError(f"{path} was not run with the models of {run_dir}: it cannot be the study's baseline")
+    if run.summary.get("seed") != seed:
+        raise PhriSimError(f"{path} was run with seed {run.summary.get('seed')}, the A run with {seed}")
+
+
 def detection_onset_s(run) -> list[float]:
     """Per completed C3 trial, the first step the controller received Driving minus the onset of Driving [s]
-    (negative: during the hold); NaN where Driving was never received."""
+    (negative: before the onset); NaN where Driving was never received."""
     out = []
     for trial_id in run.ok_trials.query("controller == 'C3'").trial_id:
         s = run.signals(trial_id, ["t", "phase", "phase_pred"])
@@ -213,8 +267,14 @@ def online_figures(run_dir: Path) -> dict:
 
 
 def print_online(name: str, base: dict, new: dict) -> None:
+    def missing(v) -> bool:
+        return v is None or (isinstance(v, float) and np.isnan(v))
+
     def pct(v):
-        return "-" if v is None or (isinstance(v, float) and np.isnan(v)) else f"{100 * v:.1f} %"
+        return "-" if missing(v) else f"{100 * v:.1f} %"
+
+    def num(v, spec=".3f"):
+        return "-" if missing(v) else format(v, spec)
 
     print(f"\nExperiment {name}: run with the run's models / with the study's")
     print(f"  accuracy (pooled)        {pct(base['accuracy'])} / {pct(new['accuracy'])}")
@@ -227,16 +287,16 @@ def print_online(name: str, base: dict, new: dict) -> None:
             for j, read in enumerate(SUBTASK_NAMES)
         )
         print(f"  true {true} read as: {cells}")
-    print(f"  estimator R^2 (C3)       {base['r2']:.3f} / {new['r2']:.3f}")
-    print(f"  ... before the adaptation {base['r2_before_adaptation']:.3f} / {new['r2_before_adaptation']:.3f}")
+    print(f"  estimator R^2 (C3)       {num(base['r2'])} / {num(new['r2'])}")
+    print(f"  ... before the adaptation {num(base['r2_before_adaptation'])} / {num(new['r2_before_adaptation'])}")
     print(f"  C3 adapted before Contact {base['adapted']} / {new['adapted']}")
     print(f"  C3 Driving received, from its onset (median) {base['onset_s']:+.3f} / {new['onset_s']:+.3f} s")
     print(f"  C3 trials with Driving received > {EARLY_S:g} s early {base['early_trials']} / {new['early_trials']}")
     if base["effort"] is not None:
         print(f"  effort, C3 vs C1         -{pct(base['effort'])} / -{pct(new['effort'])}")
         print(
-            f"  oscillation, C3 vs C2    -{pct(base['oscillation'])} (p_Bonf {base['oscillation_p']:.2g}) / "
-            f"-{pct(new['oscillation'])} (p_Bonf {new['oscillation_p']:.2g})"
+            f"  oscillation, C3 vs C2    -{pct(base['oscillation'])} (p_Bonf {num(base['oscillation_p'], '.2g')}) / "
+            f"-{pct(new['oscillation'])} (p_Bonf {num(new['oscillation_p'], '.2g')})"
         )
 
 
@@ -274,20 +334,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--overwrite", action="store_true", help="start the study in OUT again")
     args = p.parse_args(argv)
+    if args.workers is not None and args.workers < 1:
+        p.error("--workers must be at least 1")
     try:
-        models = study_models(args.run, args.out, args.force, args.workers, args.overwrite)
+        a = load_run(args.run)
+        study_config(a, args.force)  # an A run that was cross-validated, before its baselines are looked for
+        quick, seed = bool(a.summary.get("quick", False)), int(a.summary.get("seed", 0))  # a quick A: quick B and C
+        given = {"B": args.baseline_b, "C": args.baseline_c}
+        baselines = {n: given[n] or Path("runs") / (f"{n}-quick" if quick else n) for n in args.online}
+        for name, path in baselines.items():  # before anything is trained
+            check_baseline(path, name, args.run, seed)
+        models = study_models(args.run, args.out, args.force, args.workers, args.overwrite, list(baselines.values()))
         if not args.no_cv:
             table = compare_cv(*study_cv(args.run, args.out, args.force, args.categories, args.workers))
             print(f"\nLSTM detector of {args.run} (run) and trained with force augmentation f = {args.force:g} (study)")
             print("(median over held-out trials)\n")
             with pd.option_context("display.width", 200, "display.max_rows", 100):
                 print(table.round(4))
-        quick = bool(load_run(args.run).summary.get("quick", False))  # a quick A: the quick B and C
-        given = {"B": args.baseline_b, "C": args.baseline_c}
         pairs = []
-        for name in args.online:
-            baseline = given[name] or Path("runs") / (f"{name}-quick" if quick else name)
-            new = run_online(name, models, args.out / name, args.workers, quick)
+        for name, baseline in baselines.items():
+            new = run_online(name, models, args.out / name, seed, args.workers, quick)
             print_online(name, online_figures(baseline), online_figures(new))
             pairs.append((name, baseline, new))
         if pairs:
