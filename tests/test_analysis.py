@@ -162,15 +162,15 @@ def _weights_sha(models: Path, name: str) -> str:
     return json.loads((models / f"{name}.json").read_text())["weights_sha256"]
 
 
-def test_detector_force_study_without_augmentation_reproduces_the_run(quick_runs, tmp_path):
-    study = _script("detector_force_study")
+def test_deployed_models_study_without_augmentation_reproduces_the_run(quick_runs, tmp_path):
+    study = _script("deployed_models_study")
     out = tmp_path / "f1"
-    models = study.study_models(quick_runs["A"], out, 1.0, 2, False)
+    models = study.study_models(quick_runs["A"], out, study.Changes(), 2, False)
     # f = 1 is the run's recipe: both final models come out bit for bit the run's...
     for name in ("detector", "estimator"):
         assert _weights_sha(models, name) == _weights_sha(quick_runs["A"] / "models", name)
     # ... and so does the LSTM detector in every fold (the detector-only cross-validation is the full one's).
-    baseline, rows = study.study_cv(quick_runs["A"], out, 1.0, ["corner"], 2)
+    baseline, rows = study.study_cv(quick_runs["A"], out, study.Changes(), ["corner"], 2)
     keys = ["trial_id", "fold", "metric"]
     a = baseline.set_index(keys).value.sort_index()
     b = rows[rows.model == "LSTM"].set_index(keys).value.sort_index()
@@ -178,8 +178,8 @@ def test_detector_force_study_without_augmentation_reproduces_the_run(quick_runs
     np.testing.assert_array_equal(a.to_numpy(), b.to_numpy())
 
 
-def test_detector_force_study_trains_runs_and_compares(quick_runs, tmp_path, capsys):
-    study = _script("detector_force_study")
+def test_deployed_models_study_trains_runs_and_compares(quick_runs, tmp_path, capsys):
+    study = _script("deployed_models_study")
     out = tmp_path / "f3"
     argv = [str(quick_runs["A"]), "--out", str(out), "--force", "3", "--categories", "corner", "--online", "B"]
     argv += ["--baseline-b", str(quick_runs["B"]), "--workers", "2"]
@@ -218,8 +218,8 @@ def test_detector_force_study_trains_runs_and_compares(quick_runs, tmp_path, cap
     assert json.loads((out / "study.json").read_text())["config"]["detector_force_augmentation"] == 2.0
 
 
-def test_detector_force_study_refuses_what_it_could_damage_or_misread(quick_runs, tmp_path, capsys):
-    study = _script("detector_force_study")
+def test_deployed_models_study_refuses_what_it_could_damage_or_misread(quick_runs, tmp_path, capsys):
+    study = _script("deployed_models_study")
     a = str(quick_runs["A"])
 
     def refused(*args, message):
@@ -248,3 +248,17 @@ def test_detector_force_study_refuses_what_it_could_damage_or_misread(quick_runs
     (other / "summary.json").write_text(json.dumps(summary))
     refused("--out", str(out), "--online", "B", "--baseline-b", str(other), message="not run with the models")
     assert not out.exists()
+
+
+def test_deployed_models_study_trains_the_estimator_on_more_windows(quick_runs, tmp_path, capsys):
+    study = _script("deployed_models_study")
+    out = tmp_path / "k3"
+    assert study.main([str(quick_runs["A"]), "--out", str(out), "--estimator-window-factor", "3", "--online"]) == 0
+    assert "cross-validation: skipped (f = 1: the run's)" in capsys.readouterr().out
+    # The detector is the run's, bit for bit; the estimator was trained on three times the CV's windows.
+    assert _weights_sha(out / "models", "detector") == _weights_sha(quick_runs["A"] / "models", "detector")
+    assert _weights_sha(out / "models", "estimator") != _weights_sha(quick_runs["A"] / "models", "estimator")
+    cv_windows = load_run(quick_runs["A"]).summary["cross_validation"]["config"]["estimator_windows"]
+    trained = json.loads((out / "models" / "estimator.json").read_text())["training"]["windows"]
+    assert 3 * cv_windows <= trained < 3 * cv_windows + 100  # rounded up per trial
+    assert not (out / "cv_detector.parquet").exists()

@@ -177,6 +177,13 @@ def test_force_augmentation_out_of_range_is_refused(value):
         CVConfig(detector_force_augmentation=value)
 
 
+@pytest.mark.parametrize("name", ["final_window_factor", "final_estimator_window_factor"])
+@pytest.mark.parametrize("value", [0.0, 25.0, math.nan, True, "2"])
+def test_final_window_factors_out_of_range_are_refused(name, value):
+    with pytest.raises(ConfigError, match=name):
+        CVConfig(**{name: value})
+
+
 def test_force_augmentation_defaults_to_none():
     assert CVConfig().detector_force_augmentation == 1.0
     assert CVConfig.quick().detector_force_augmentation == 1.0

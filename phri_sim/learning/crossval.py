@@ -36,7 +36,7 @@ has its ||F_int|| and ||F_h|| multiplied by one factor k drawn log-uniformly in 
 same movement under an admittance k times heavier (F_int = m dV/dt + b V with m and b times k) against a workpiece k
 times stiffer (F_env with K times k), which takes k times the forces. A ran Driving at b_low, the lowest damping of the
 system, so a controller that drives at a higher one (C1 at b_high = 5 b_low; C3 after its adaptation) asks the
-detector for pushes harder than any of A's Driving; ``docs/analysis/detector_force_study.py`` measures what the
+detector for pushes harder than any of A's Driving; ``docs/analysis/deployed_models_study.py`` measures what the
 augmentation does online (the README gives the figures). Approximate: a subject pushing against a heavier robot
 also moves more slowly, which the augmentation does not show, and the sensors' noise is scaled with the forces. Its
 factors have a generator of their own, so the estimators and the evaluation are those of the run without it.
@@ -95,6 +95,9 @@ class CVConfig:
     """Largest time-stretch factor s of the estimators' training windows (1: none); see the module docstring."""
     detector_force_augmentation: float = 1.0
     """Largest force factor f of the detectors' training windows (1: none); see the module docstring."""
+    final_estimator_window_factor: float | None = None
+    """The deployed estimator's training windows as a multiple of ``estimator_windows`` (None: ``final_window_factor``,
+    as the detector's). The cross-validation does not use it."""
 
     def __post_init__(self) -> None:
         for name, largest in (
@@ -108,6 +111,12 @@ class CVConfig:
         unknown = set(self.categories) - set(CATEGORIES)
         if unknown:
             raise ConfigError(f"unknown CV categories {sorted(unknown)}; expected some of {CATEGORIES}")
+        for name in ("final_window_factor", "final_estimator_window_factor"):
+            k = getattr(self, name)
+            if k is None and name == "final_estimator_window_factor":
+                continue
+            if isinstance(k, bool) or not isinstance(k, int | float) or not (0.1 <= k <= 20.0):
+                raise ConfigError(f"{name} must be a number in [0.1, 20], not {k!r}")
         if min(self.detector_windows, self.estimator_windows, self.gpr_train_windows) < 20 or self.epochs < 1:
             raise ConfigError("window counts must be at least 20 and epochs at least 1")
 
@@ -530,10 +539,11 @@ def _final_job(job) -> tuple[str, dict]:
     seed = _seed(cfg.seed, "final", which)
     rng = np.random.default_rng(seed)
     f = cfg.final_window_factor
-    data = _training_sets(
+    f_est = f if which == "detector" or cfg.final_estimator_window_factor is None else cfg.final_estimator_window_factor
+    data = _training_sets(  # each model's job draws from its own generator: the other model's count does not matter
         np.arange(len(_TRIALS)),
         int(f * cfg.detector_windows),
-        int(f * cfg.estimator_windows),
+        int(f_est * cfg.estimator_windows),
         rng,
         cfg.estimator_amplitude_augmentation,
         np.random.default_rng(_seed(seed, "amplitude")),

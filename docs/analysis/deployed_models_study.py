@@ -1,41 +1,47 @@
-"""What a force augmentation of the subtask detector's training windows does offline and online.
+"""What changes to the deployed models' training do offline and online: a force augmentation of the subtask
+detector's training windows, and more training windows for the motion estimator.
 
-A ran Driving at b_low = 100 Ns/m, the lowest damping of the system. C1 drives at b_high = 500 Ns/m and C3 does
-after its adaptation, and there the subjects push harder than in any of A's Driving; the LSTM detector reads part of
-that Driving as Contact (the README, "Detection at high damping"). ``CVConfig.detector_force_augmentation`` f
-(:mod:`phri_sim.learning.crossval`) multiplies each detector training window's ||F_int|| and ||F_h|| by a factor
-log-uniform in [1, f]: the same movement under a k times heavier admittance against a k times stiffer workpiece.
-This script, for an Experiment A run and one f:
+* ``--force f``: ``CVConfig.detector_force_augmentation`` (:mod:`phri_sim.learning.crossval`). A ran Driving at
+  b_low = 100 Ns/m, the lowest damping of the system. C1 drives at b_high = 500 Ns/m and C3 does after its adaptation,
+  and there the subjects push harder than in any of A's Driving; the LSTM detector reads part of that Driving as
+  Contact (the README, "Detection at high damping"). The augmentation multiplies each detector training window's
+  ||F_int|| and ||F_h|| by a factor log-uniform in [1, f]: the same movement under a k times heavier admittance
+  against a k times stiffer workpiece. 1 (the default) for none.
+* ``--estimator-window-factor k``: ``CVConfig.final_estimator_window_factor``, the deployed estimator's training
+  windows as a multiple of the cross-validation's ``estimator_windows`` (the run's by default: its
+  ``final_window_factor``, 2). A's cross-validation shows its estimators under-trained on 5000 windows (the README).
 
-1. trains the deployed models again on all of A with the run's settings and f (``OUT/models``); the estimator's
-   windows do not depend on f, so its weights must come out the run's: the script checks that, and stops if they
-   do not (another version of the code made the run);
-2. unless ``--no-cv``, cross-validates the LSTM detector again in ``--categories`` (all four by default) with f and
-   compares it with the run's ``cv_results.parquet`` (``OUT/cv_detector.parquet``; with f = 1 its rows are the
-   run's);
+For an Experiment A run and those settings the script
+
+1. trains the deployed pair again on all of A (``OUT/models``); a model whose training the settings do not change
+   (the detector with f = 1, the estimator with the run's window factor) must come out bit for bit the run's: the
+   script checks that, and stops if it does not (another version of the code made the run);
+2. unless ``--no-cv`` or f = 1, cross-validates the LSTM detector again in ``--categories`` (all four by default)
+   with f and compares it with the run's ``cv_results.parquet`` (``OUT/cv_detector.parquet``); the window factor
+   concerns the deployed estimator only, which the cross-validation does not train;
 3. runs Experiments B and C (``--online``) with those models (``OUT/B``, ``OUT/C``; ``run_experiment --models
-   OUT/models --skip-existing``; their quick subsets for a quick A) and compares them with the runs made with the
-   run's models (``--baseline-b``, ``--baseline-c``, default ``runs/B`` and ``runs/C``, or ``runs/B-quick`` and
-   ``runs/C-quick``).
+   OUT/models``; their quick subsets for a quick A) and compares them with the runs made with the run's models
+   (``--baseline-b``, ``--baseline-c``, default ``runs/B`` and ``runs/C``, or ``runs/B-quick`` and ``runs/C-quick``).
 
 ::
 
-    python docs/analysis/detector_force_study.py runs/A --out runs/A-force5 --force 5
+    python docs/analysis/deployed_models_study.py runs/A --out runs/A-force5 --force 5
+    python docs/analysis/deployed_models_study.py runs/A --out runs/A-estimator6 --estimator-window-factor 6
 
 It prints, offline, the LSTM detector's median accuracy, weighted F1, concurrency and fluctuation per category in
 the run and in the study; online, for each experiment, the pooled accuracy and weighted F1 (per controller too), the
 confusion matrix's rows in both, the estimator's R^2 over C3's scored steps and before the adaptation, the C3 trials
 adapted before Contact, the median time from the onset of Driving to the detector's first Driving in C3's trials
-(negative: during the hold, where the estimator starts counting) and the number of those trials where it came more
+(negative: before the onset, where the estimator starts counting) and the number of those trials where it came more
 than 0.5 s early, and the effort and oscillation reductions; it draws the confusion matrices and regressions of both
 (``--figure``, default ``OUT/cm_regression.png``).
 ``OUT/study.json`` records the settings: a second call with the same ones reuses the models, the cross-validation and
 the runs (an interrupted B or C is finished), one with others is refused unless ``--overwrite``, which deletes the
 study's own outputs in OUT (:data:`STUDY_OUTPUTS`) and nothing else. An OUT that is a run's folder, holds the A
 run or a baseline, or holds files but no ``study.json`` is refused, and so is a baseline not made with the A run's
-models and seed, before anything is trained. About 40 s
-for the models, 3 min for the cross-validation of the full A and 1.5 min for B and C on 2 cores (6 min in all). On
-an error it prints one line and exits with code 2.
+models and seed, before anything is trained. On the full A and 2 cores: about 40 s for the models (2 min for the
+estimator with k = 6), 3 min for the detector's cross-validation and 1.5 min for B and C. On an error it prints one
+line and exits with code 2.
 """
 
 from __future__ import annotations
@@ -45,6 +51,7 @@ import dataclasses
 import json
 import shutil
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -63,8 +70,33 @@ EARLY_S = 0.5
 estimator counts that much of the hold as movement."""
 
 
-def study_config(run, force: float) -> CVConfig:
-    """The run's own cross-validation settings with ``detector_force_augmentation`` = ``force``."""
+@dataclass(frozen=True)
+class Changes:
+    """What the study changes in the deployed models' training."""
+
+    force: float = 1.0
+    """``CVConfig.detector_force_augmentation`` (1: none)."""
+    estimator_window_factor: float | None = None
+    """``CVConfig.final_estimator_window_factor`` (None: the run's)."""
+
+    @property
+    def detector_changed(self) -> bool:
+        return self.force != 1.0
+
+    @property
+    def estimator_changed(self) -> bool:
+        return self.estimator_window_factor is not None
+
+    def label(self, cfg: CVConfig | None = None) -> str:
+        parts = [f"detector with forces x [1, {self.force:g}]"] if self.detector_changed else []
+        if self.estimator_changed:
+            windows = f" x {cfg.estimator_windows}" if cfg else " x the CV's"
+            parts.append(f"estimator on {self.estimator_window_factor:g}{windows} windows")
+        return ", ".join(parts) or "the run's settings"
+
+
+def study_config(run, changes: Changes) -> CVConfig:
+    """The run's own cross-validation settings with ``changes``."""
     stored = run.summary.get("cross_validation", {}).get("config")
     if not isinstance(stored, dict):
         raise PhriSimError(f"{run.path}: no cross-validation settings in summary.json (an Experiment A run?)")
@@ -72,10 +104,11 @@ def study_config(run, force: float) -> CVConfig:
     kept = {k: v for k, v in stored.items() if k in names}
     if kept.get("detector_force_augmentation", 1.0) != 1.0:
         raise PhriSimError(f"{run.path}: its detector was already trained with a force augmentation")
+    changed = {"categories": tuple(kept.get("categories", CATEGORIES)), "detector_force_augmentation": changes.force}
+    if changes.estimator_changed:
+        changed["final_estimator_window_factor"] = changes.estimator_window_factor
     try:
-        return CVConfig(
-            **kept | {"categories": tuple(kept.get("categories", CATEGORIES)), "detector_force_augmentation": force}
-        )
+        return CVConfig(**kept | changed)
     except (TypeError, ValueError) as exc:  # ConfigError is a PhriSimError; a field of another version is not
         raise PhriSimError(f"{run.path}: its cross-validation settings do not fit this version: {exc}") from exc
 
@@ -110,9 +143,9 @@ def _check_out(run_dir: Path, out: Path, baselines: list[Path]) -> None:
 
 
 def study_models(
-    run_dir: Path, out: Path, force: float, workers: int | None, overwrite: bool, baselines: list[Path] = ()
+    run_dir: Path, out: Path, changes: Changes, workers: int | None, overwrite: bool, baselines: list[Path] = ()
 ) -> Path:
-    """``OUT/models``: the deployed pair trained on all of A with the run's settings and ``force``.
+    """``OUT/models``: the deployed pair trained on all of A with the run's settings and ``changes``.
 
     ``OUT/study.json`` (its settings) is written first: OUT is the study's folder from then on. A second call with the
     same settings reuses the models (or trains them, if they are not complete); one with other settings is refused.
@@ -121,11 +154,15 @@ def study_models(
 
     Raises:
         PhriSimError: not an A run with models; ``out`` is a file or a run's folder, holds the run or a baseline, is
-            not a study's folder, holds a study with other settings; the estimator does not come out the run's.
+            not a study's folder, holds a study with other settings; a model whose training ``changes`` leave alone
+            does not come out the run's.
     """
     run = load_run(run_dir)
-    cfg = study_config(run, force)
-    run_estimator = _sha(Path(run_dir) / "models", "estimator")  # before anything is deleted or trained
+    cfg = study_config(run, changes)
+    unchanged = [
+        n for n, c in (("detector", changes.detector_changed), ("estimator", changes.estimator_changed)) if not c
+    ]
+    run_sha = {n: _sha(Path(run_dir) / "models", n) for n in unchanged}  # before anything is deleted or trained
     _check_out(run_dir, out, list(baselines))
     settings = {
         "run": str(Path(run_dir).resolve()),
@@ -157,17 +194,18 @@ def study_models(
         workers=workers,
         run_info={"run": str(run_dir), "seed": cfg.seed, "quick": bool(run.summary.get("quick", False))},
     )
-    if _sha(models, "estimator") != run_estimator:
-        shutil.rmtree(models)  # not to be reused
-        raise PhriSimError(
-            f"the estimator trained in {models} differs from {Path(run_dir) / 'models'}: the run was made by another "
-            "version of the code or with other settings, so the study would not isolate the detector"
-        )
+    for name, sha in run_sha.items():
+        if _sha(models, name) != sha:
+            shutil.rmtree(models)  # not to be reused
+            raise PhriSimError(
+                f"the {name} trained in {models} differs from {Path(run_dir) / 'models'}: the run was made by another "
+                "version of the code or with other settings, so the study would not isolate what it changes"
+            )
     return models
 
 
 def study_cv(
-    run_dir: Path, out: Path, force: float, categories, workers: int | None
+    run_dir: Path, out: Path, changes: Changes, categories, workers: int | None
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(the run's LSTM detector rows, the study's) in ``categories``; the study's are computed or read from ``out``
     (call :func:`study_models` first: it checks ``out``'s settings)."""
@@ -177,7 +215,7 @@ def study_cv(
     path = out / "cv_detector.parquet"
     study = read_cv_results(path) if path.is_file() else None
     if study is None or not set(categories) <= set(study.category):
-        cfg = dataclasses.replace(study_config(run, force), categories=tuple(categories))
+        cfg = dataclasses.replace(study_config(run, changes), categories=tuple(categories))
         study, _ = cross_validate_detectors(load_trial_arrays(run), cfg, ("LSTM",), workers=workers)
         atomic_write_parquet(study, path)
     else:
@@ -300,7 +338,7 @@ def print_online(name: str, base: dict, new: dict) -> None:
         )
 
 
-def draw_figure(pairs: list[tuple[str, Path, Path]], force: float, path: Path) -> Path:
+def draw_figure(pairs: list[tuple[str, Path, Path]], label: str, path: Path) -> Path:
     """The confusion matrices and regressions of each experiment with the run's models and with the study's, one row
     each (``pairs``: name, baseline run, study run), written to ``path``."""
     import matplotlib
@@ -310,8 +348,8 @@ def draw_figure(pairs: list[tuple[str, Path, Path]], force: float, path: Path) -
 
     runs = {}
     for name, baseline, new in pairs:
-        runs[f"{name}, Table III's detector"] = load_run(baseline)
-        runs[f"{name}, detector with forces x [1, {force:g}]"] = load_run(new)
+        runs[f"{name}, the run's models"] = load_run(baseline)
+        runs[f"{name}, {label}"] = load_run(new)
     fig = plot_cm_regression_compare(runs)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
@@ -322,7 +360,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run", type=Path, help="an Experiment A run folder with its models and cv_results.parquet")
     p.add_argument("--out", type=Path, required=True, help="folder for the study's models and runs")
-    p.add_argument("--force", type=float, required=True, help="largest force factor f (1 for none)")
+    p.add_argument("--force", type=float, default=1.0, help="largest force factor f of the detector (default 1: none)")
+    p.add_argument(
+        "--estimator-window-factor",
+        type=float,
+        default=None,
+        help="the deployed estimator's windows as a multiple of the CV's (default: the run's)",
+    )
     p.add_argument("--categories", nargs="+", choices=CATEGORIES, default=list(CATEGORIES))
     p.add_argument("--no-cv", action="store_true", help="skip the detector's cross-validation")
     p.add_argument(
@@ -338,15 +382,18 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--workers must be at least 1")
     try:
         a = load_run(args.run)
-        study_config(a, args.force)  # an A run that was cross-validated, before its baselines are looked for
+        changes = Changes(args.force, args.estimator_window_factor)
+        cfg = study_config(a, changes)  # an A run that was cross-validated, before its baselines are looked for
         quick, seed = bool(a.summary.get("quick", False)), int(a.summary.get("seed", 0))  # a quick A: quick B and C
         given = {"B": args.baseline_b, "C": args.baseline_c}
         baselines = {n: given[n] or Path("runs") / (f"{n}-quick" if quick else n) for n in args.online}
         for name, path in baselines.items():  # before anything is trained
             check_baseline(path, name, args.run, seed)
-        models = study_models(args.run, args.out, args.force, args.workers, args.overwrite, list(baselines.values()))
-        if not args.no_cv:
-            table = compare_cv(*study_cv(args.run, args.out, args.force, args.categories, args.workers))
+        models = study_models(args.run, args.out, changes, args.workers, args.overwrite, list(baselines.values()))
+        if args.no_cv or not changes.detector_changed:
+            print("the detector's cross-validation: skipped" + ("" if args.no_cv else " (f = 1: the run's)"))
+        else:
+            table = compare_cv(*study_cv(args.run, args.out, changes, args.categories, args.workers))
             print(f"\nLSTM detector of {args.run} (run) and trained with force augmentation f = {args.force:g} (study)")
             print("(median over held-out trials)\n")
             with pd.option_context("display.width", 200, "display.max_rows", 100):
@@ -357,7 +404,8 @@ def main(argv: list[str] | None = None) -> int:
             print_online(name, online_figures(baseline), online_figures(new))
             pairs.append((name, baseline, new))
         if pairs:
-            print(f"\nfigure: {draw_figure(pairs, args.force, args.figure or args.out / 'cm_regression.png')}")
+            figure = draw_figure(pairs, changes.label(cfg), args.figure or args.out / "cm_regression.png")
+            print(f"\nfigure: {figure}")
     except PhriSimError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
