@@ -319,8 +319,10 @@ _MODEL_NAMES = ("detector", "estimator")
 def _online_settings(args, models: Path) -> dict:
     """What ``run.json`` records of the learned controllers: the models' weights' checksums (None if they cannot be
     read: loading them then fails), the update rate and the latency."""
+    from phri_sim.learning.artifacts import weights_checksums  # torch: only for the runs that deploy models
+
     return {
-        "models_sha256": _weights_checksums(models),
+        "models_sha256": weights_checksums(models, _MODEL_NAMES),
         "update_every_steps": args.update_every,
         "latency_steps": args.latency_steps,
     }
@@ -354,16 +356,6 @@ def _check_online_settings(
             f"{out} was run with other models ({online.get('models')}) than those in {models}: give the same "
             "--models, or another --out"
         )
-
-
-def _weights_checksums(models: Path) -> dict | None:
-    """The weights' checksums named in a models folder's metadata, or None if they cannot be read."""
-    import json
-
-    try:
-        return {n: json.loads((Path(models) / f"{n}.json").read_text())["weights_sha256"] for n in _MODEL_NAMES}
-    except (OSError, ValueError, TypeError, KeyError):
-        return None
 
 
 def _check_models_survive(

@@ -59,6 +59,7 @@ import pandas as pd
 
 from phri_sim.data import atomic_write_json, atomic_write_parquet, load_run, read_cv_results
 from phri_sim.errors import PhriSimError
+from phri_sim.learning.artifacts import weights_checksums
 from phri_sim.learning.crossval import CATEGORIES, CVConfig, cross_validate_detectors, fit_final_models
 from phri_sim.learning.dataset import load_trial_arrays
 from phri_sim.metrics import SUBTASK_NAMES
@@ -113,11 +114,12 @@ def study_config(run, changes: Changes) -> CVConfig:
         raise PhriSimError(f"{run.path}: its cross-validation settings do not fit this version: {exc}") from exc
 
 
-def _sha(models: Path, name: str) -> str:
-    try:
-        return json.loads((models / f"{name}.json").read_text())["weights_sha256"]
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise PhriSimError(f"{models}: cannot read {name}.json ({exc})") from exc
+def _checksums(models: Path) -> dict[str, str]:
+    """The deployed pair's weights' checksums in ``models`` (:func:`weights_checksums`), or an error saying why not."""
+    sums = weights_checksums(models)
+    if sums is None:
+        raise PhriSimError(f"{models}: the models' metadata (detector.json, estimator.json) cannot be read")
+    return sums
 
 
 STUDY_OUTPUTS = ("study.json", "models", "cv_detector.parquet", "B", "C", "cm_regression.png")
@@ -162,7 +164,7 @@ def study_models(
     unchanged = [
         n for n, c in (("detector", changes.detector_changed), ("estimator", changes.estimator_changed)) if not c
     ]
-    run_sha = {n: _sha(Path(run_dir) / "models", n) for n in unchanged}  # before anything is deleted or trained
+    run_sums = _checksums(Path(run_dir) / "models")  # before anything is deleted or trained
     _check_out(run_dir, out, list(baselines))
     settings = {
         "run": str(Path(run_dir).resolve()),
@@ -194,8 +196,9 @@ def study_models(
         workers=workers,
         run_info={"run": str(run_dir), "seed": cfg.seed, "quick": bool(run.summary.get("quick", False))},
     )
-    for name, sha in run_sha.items():
-        if _sha(models, name) != sha:
+    trained = _checksums(models)
+    for name in unchanged:
+        if trained[name] != run_sums[name]:
             shutil.rmtree(models)  # not to be reused
             raise PhriSimError(
                 f"the {name} trained in {models} differs from {Path(run_dir) / 'models'}: the run was made by another "
@@ -258,7 +261,7 @@ def check_baseline(path: Path, name: str, run_dir: Path, seed: int) -> None:
     online = run.summary.get("online")
     if not isinstance(online, dict) or run.summary.get("experiment") != name:
         raise PhriSimError(f"{path}: not an Experiment {name} run with the learned models")
-    if online.get("models_sha256") != {n: _sha(Path(run_dir) / "models", n) for n in ("detector", "estimator")}:
+    if online.get("models_sha256") != _checksums(Path(run_dir) / "models"):
         raise PhriSimError(f"{path} was not run with the models of {run_dir}: it cannot be the study's baseline")
     if run.summary.get("seed") != seed:
         raise PhriSimError(f"{path} was run with seed {run.summary.get('seed')}, the A run with {seed}")

@@ -13,6 +13,7 @@ import hashlib
 import io
 import json
 import pickle
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +26,7 @@ from phri_sim.errors import ConfigError, ModelFileError
 from phri_sim.learning.features import Normalizer, WindowSpec
 from phri_sim.learning.nets import ARCHITECTURES, build_network, parameter_shapes
 
-__all__ = ["LoadedModel", "load_model", "save_model"]
+__all__ = ["LoadedModel", "load_model", "save_model", "weights_checksums"]
 
 _FORMAT = 1
 _HINT = "train fresh models with: python -m phri_sim.run_experiment A (or --quick), then pass --models DIR/models"
@@ -82,6 +83,15 @@ def save_model(
     }
     atomic_write_json(folder / f"{name}.json", meta)
     return path
+
+
+def weights_checksums(folder: str | Path, names: Sequence[str] = ("detector", "estimator")) -> dict[str, str] | None:
+    """The weights' SHA-256 that the metadata of the models ``names`` in ``folder`` record (their ``.json`` only: the
+    weights themselves are neither read nor checked, as :func:`load_model` does), or None if one cannot be read."""
+    try:
+        return {n: json.loads((Path(folder) / f"{n}.json").read_text())["weights_sha256"] for n in names}
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
 
 
 def load_model(

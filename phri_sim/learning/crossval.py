@@ -100,23 +100,21 @@ class CVConfig:
     as the detector's). The cross-validation does not use it."""
 
     def __post_init__(self) -> None:
-        for name, largest in (
-            ("estimator_amplitude_augmentation", AMPLITUDE_AUGMENTATION_MAX),
-            ("estimator_time_stretch", TIME_STRETCH_MAX),
-            ("detector_force_augmentation", FORCE_AUGMENTATION_MAX),
+        for name, lowest, largest, meaning in (
+            ("estimator_amplitude_augmentation", 1.0, AMPLITUDE_AUGMENTATION_MAX, " (1: none)"),
+            ("estimator_time_stretch", 1.0, TIME_STRETCH_MAX, " (1: none)"),
+            ("detector_force_augmentation", 1.0, FORCE_AUGMENTATION_MAX, " (1: none)"),
+            ("final_window_factor", 0.1, 20.0, ""),
+            ("final_estimator_window_factor", 0.1, 20.0, ""),
         ):
-            a = getattr(self, name)
-            if isinstance(a, bool) or not isinstance(a, int | float) or not (1.0 <= a <= largest):
-                raise ConfigError(f"{name} must be a number in [1, {largest:g}] (1: none), not {a!r}")
+            v = getattr(self, name)
+            if v is None and name == "final_estimator_window_factor":  # None: final_window_factor's
+                continue
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (lowest <= v <= largest):
+                raise ConfigError(f"{name} must be a number in [{lowest:g}, {largest:g}]{meaning}, not {v!r}")
         unknown = set(self.categories) - set(CATEGORIES)
         if unknown:
             raise ConfigError(f"unknown CV categories {sorted(unknown)}; expected some of {CATEGORIES}")
-        for name in ("final_window_factor", "final_estimator_window_factor"):
-            k = getattr(self, name)
-            if k is None and name == "final_estimator_window_factor":
-                continue
-            if isinstance(k, bool) or not isinstance(k, int | float) or not (0.1 <= k <= 20.0):
-                raise ConfigError(f"{name} must be a number in [0.1, 20], not {k!r}")
         if min(self.detector_windows, self.estimator_windows, self.gpr_train_windows) < 20 or self.epochs < 1:
             raise ConfigError("window counts must be at least 20 and epochs at least 1")
 
