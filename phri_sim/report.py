@@ -192,7 +192,10 @@ def _collection_md(c: dict) -> list[str]:
     tim = c["timing"]
     out += ["", "### Throughput", ""]
     if not tim["trials_run"]:
-        return [*out, f"No trial simulated: all {tim['trials_resumed']} were kept from an earlier, interrupted run."]
+        return [
+            *out,
+            f"No trial simulated: all {tim['trials_resumed']} were kept from the run already there (--resume).",
+        ]
     out += [
         f"{tim['trials_run']} trials simulated ({tim['trials_resumed']} kept from an earlier, interrupted run) "
         f"in {tim['wall_s']:.1f} s of wall time on {tim['workers']} workers: {tim['simulated_s']:.0f} s simulated, "

@@ -224,7 +224,7 @@ def _collect_and_summarize(experiment: ExperimentDef, out: Path, options: Collec
     update_summary(out, "collection", summary, {"experiment": name, "quick": quick, "seed": options.seed})
     t = summary["trials"]
     if summary["timing"]["trials_run"] == 0:
-        timing = "all kept from the interrupted run, none simulated"
+        timing = "all kept from the run already there (--resume), none simulated"
     else:
         timing = f"wall {result.wall_s:.1f} s, real-time factor {summary['timing']['real_time_factor']:.1f}"
     print(
@@ -249,7 +249,7 @@ def run_learning(args, out: Path, quick: bool) -> None:
     import time
 
     from phri_sim.data import atomic_write_parquet, load_run, read_cv_results
-    from phri_sim.learning.crossval import CVConfig, cross_validate, fit_final_models
+    from phri_sim.learning.crossval import CVConfig, cross_validate, fit_final_models, stale_final_models
     from phri_sim.learning.cv_report import cv_section
     from phri_sim.learning.dataset import load_trial_arrays
     from phri_sim.online import OnlineModels
@@ -264,7 +264,16 @@ def run_learning(args, out: Path, quick: bool) -> None:
         reused = _usable(cv_path, read_cv_results, "cross-validation results", "computing them again")
         have_cv = reused is not None
     if args.skip_existing and have_models:
-        have_models = _usable(models, OnlineModels.load, "models", "training them again") is not None
+        loaded = _usable(models, OnlineModels.load, "models", "training them again")
+        stale = loaded and stale_final_models(
+            {"detector": loaded.detector.meta, "estimator": loaded.estimator.meta}, cfg
+        )
+        if stale:
+            print(
+                f"Experiment A: the models in {models} are not this version's ({stale}); training them again "
+                "(--skip-existing)"
+            )
+        have_models = loaded is not None and not stale
     if args.skip_existing and have_cv and have_models:
         print(f"Experiment A: cross-validation and models exist in {out}, skipped (--skip-existing)")
         return

@@ -204,7 +204,7 @@ def test_deployed_models_study_trains_runs_and_compares(quick_runs, tmp_path, ca
     (out / "B" / "trials.parquet").unlink()
     assert study.main(argv) == 0
     printed = capsys.readouterr().out
-    assert "reusing" in printed and "kept from the interrupted run, none simulated" in printed
+    assert "reusing" in printed and "kept from the run already there (--resume), none simulated" in printed
     assert (out / "B" / "trials.parquet").is_file()
     before = (out / "models" / "detector.pt").read_bytes()
     assert study.main([*argv[:4], "2", *argv[5:]]) == 2
@@ -248,6 +248,27 @@ def test_deployed_models_study_refuses_what_it_could_damage_or_misread(quick_run
     (other / "summary.json").write_text(json.dumps(summary))
     refused("--out", str(out), "--online", "B", "--baseline-b", str(other), message="not run with the models")
     assert not out.exists()
+
+
+def test_deployed_models_study_reads_an_older_runs_estimator_windows(quick_runs):
+    """A run that does not record the estimator's window factor predates it: its estimator was trained on the
+    detector's factor, whatever this version's default; a run that records it keeps its own."""
+    study = _script("deployed_models_study")
+    run = load_run(quick_runs["A"])
+    stored = run.summary["cross_validation"]["config"]
+    assert study.study_config(run, study.Changes()).final_estimator_window_factor == stored.get(
+        "final_estimator_window_factor"
+    )
+    older = {k: v for k, v in stored.items() if k != "final_estimator_window_factor"}
+    old_run = SimpleNamespace(
+        path=run.path, summary={"cross_validation": {"config": older | {"final_window_factor": 2.0}}}
+    )
+    cfg = study.study_config(old_run, study.Changes())
+    assert cfg.final_estimator_window_factor is None and cfg.final_window_factor_of("estimator") == 2.0
+    assert (
+        study.study_config(old_run, study.Changes(estimator_window_factor=6.0)).final_window_factor_of("estimator")
+        == 6.0
+    )
 
 
 def test_deployed_models_study_trains_the_estimator_on_more_windows(quick_runs, tmp_path, capsys):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -169,6 +170,24 @@ def test_final_models_record_their_augmentation(trials, tmp_path):
     detector = json.loads((tmp_path / "detector.json").read_text())["training"]["config"]
     assert "time_stretch" not in detector and detector["force_augmentation"] == 2.5
     assert "force_augmentation" not in config
+    assert config["window_factor"] == 6.0 and detector["window_factor"] == 1.0  # the estimator's own default
+    metas = {n: json.loads((tmp_path / f"{n}.json").read_text()) for n in ("detector", "estimator")}
+    assert crossval.stale_final_models(metas, cfg) is None
+    more = replace(cfg, final_estimator_window_factor=3.0)
+    assert crossval.stale_final_models(metas, more) == "the estimator was trained with window_factor = 6.0, not 3.0"
+    assert "force_augmentation = 2.5, not 1.0" in crossval.stale_final_models(
+        metas, replace(cfg, detector_force_augmentation=1.0)
+    )
+    del metas["detector"]["training"]["config"]["window_factor"]
+    assert crossval.stale_final_models(metas, cfg) == "the detector records no window_factor (an older version's model)"
+
+
+def test_deployed_estimator_trains_on_more_windows_than_the_detector_by_default():
+    full, quick = CVConfig(), CVConfig.quick()
+    assert (full.final_window_factor_of("detector"), full.final_window_factor_of("estimator")) == (2.0, 6.0)
+    assert quick.final_window_factor_of("detector") == quick.final_window_factor_of("estimator") == 1.5
+    same = CVConfig(final_estimator_window_factor=None)
+    assert same.final_window_factor_of("estimator") == same.final_window_factor == 2.0
 
 
 @pytest.mark.parametrize("value", [0.9, 10.5, math.nan, True, "2", None])

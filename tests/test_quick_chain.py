@@ -176,3 +176,28 @@ def test_reused_cross_validation_keeps_its_wall_time(quick_runs, tmp_path):
     assert again.summary["cross_validation"]["seconds"]["cv_s"] == cv_s
     assert f"Cross-validation wall time {cv_s:.0f} s" in (copy / "report.md").read_text()
     assert (copy / "models" / "detector.pt").read_bytes() == (quick_runs["A"] / "models" / "detector.pt").read_bytes()
+
+
+def test_skip_existing_trains_again_models_of_other_settings(quick_runs, tmp_path, capsys):
+    """--skip-existing keeps models only when they record the settings this version trains them with: a model of
+    another window factor (as the deployed estimator's before its default changed) is trained again, the
+    cross-validation reused; models that fit are skipped."""
+    import json
+    import shutil
+
+    from phri_sim.run_experiment import main
+
+    copy = tmp_path / "A"
+    shutil.copytree(quick_runs["A"], copy)
+    meta_path = copy / "models" / "estimator.json"
+    meta = json.loads(meta_path.read_text())
+    meta["training"]["config"]["window_factor"] = 2.0
+    meta_path.write_text(json.dumps(meta))
+    assert main(["A", "--quick", "--out", str(copy), "--skip-existing", "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "the estimator was trained with window_factor = 2.0, not 1.5); training them again" in out
+    assert "cross-validation exists in" in out and "reused" in out
+    for name in ("detector.pt", "estimator.pt"):
+        assert (copy / "models" / name).read_bytes() == (quick_runs["A"] / "models" / name).read_bytes()
+    assert main(["A", "--quick", "--out", str(copy), "--skip-existing", "--no-progress"]) == 0
+    assert "cross-validation and models exist" in capsys.readouterr().out

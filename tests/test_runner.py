@@ -131,11 +131,13 @@ def test_resume_of_a_finished_run_reports_no_throughput(definition, reference, t
     shutil.copytree(reference, out)
     result = _run_cli(str(definition), "--out", str(out), "--resume", "--no-progress")
     assert result.returncode == 0, result.stderr
-    assert "none simulated" in result.stdout
+    assert "all kept from the run already there (--resume), none simulated" in result.stdout
     timing = load_run(out).summary["collection"]["timing"]
     assert timing["trials_run"] == 0 and timing["trials_resumed"] == 8
     assert math.isnan(timing["real_time_factor"])
-    assert "No trial simulated: all 8 were kept" in (out / "report.md").read_text()
+    assert (
+        "No trial simulated: all 8 were kept from the run already there (--resume)." in (out / "report.md").read_text()
+    )
 
 
 def test_forced_failure_is_recorded_and_the_run_completes(definition, tmp_path):

@@ -8,8 +8,9 @@ detector's training windows, and more training windows for the motion estimator.
   ||F_int|| and ||F_h|| by a factor log-uniform in [1, f]: the same movement under a k times heavier admittance
   against a k times stiffer workpiece. 1 (the default) for none.
 * ``--estimator-window-factor k``: ``CVConfig.final_estimator_window_factor``, the deployed estimator's training
-  windows as a multiple of the cross-validation's ``estimator_windows`` (the run's by default: its
-  ``final_window_factor``, 2). A's cross-validation shows its estimators under-trained on 5000 windows (the README).
+  windows as a multiple of the cross-validation's ``estimator_windows`` (the run's by default: 6 for a run made since
+  that became the default, the detector's ``final_window_factor``, 2, for one made before). A's cross-validation shows
+  its estimators under-trained on 5000 windows (the README).
 
 For an Experiment A run and those settings the script
 
@@ -26,7 +27,7 @@ For an Experiment A run and those settings the script
 ::
 
     python docs/analysis/deployed_models_study.py runs/A --out runs/A-force5 --force 5
-    python docs/analysis/deployed_models_study.py runs/A --out runs/A-estimator6 --estimator-window-factor 6
+    python docs/analysis/deployed_models_study.py runs/A --out runs/A-estimator2 --estimator-window-factor 2
 
 It prints, offline, the LSTM detector's median accuracy, weighted F1, concurrency and fluctuation per category in
 the run and in the study; online, for each experiment, the pooled accuracy and weighted F1 (per controller too), the
@@ -103,6 +104,8 @@ def study_config(run, changes: Changes) -> CVConfig:
         raise PhriSimError(f"{run.path}: no cross-validation settings in summary.json (an Experiment A run?)")
     names = {f.name for f in dataclasses.fields(CVConfig)}
     kept = {k: v for k, v in stored.items() if k in names}
+    # A run that does not record it predates the option: its estimator was trained on the detector's factor.
+    kept.setdefault("final_estimator_window_factor", None)
     if kept.get("detector_force_augmentation", 1.0) != 1.0:
         raise PhriSimError(f"{run.path}: its detector was already trained with a force augmentation")
     changed = {"categories": tuple(kept.get("categories", CATEGORIES)), "detector_force_augmentation": changes.force}

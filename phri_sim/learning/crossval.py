@@ -63,7 +63,15 @@ from phri_sim.learning.training import DETECTOR_TRAINING, ESTIMATOR_TRAINING, pr
 from phri_sim.metrics import SUBTASK_NAMES, progress_metrics, subtask_metrics
 from phri_sim.parallel import imap_unordered
 
-__all__ = ["CATEGORIES", "CVConfig", "cross_validate", "cross_validate_detectors", "fit_final_models", "folds"]
+__all__ = [
+    "CATEGORIES",
+    "CVConfig",
+    "cross_validate",
+    "cross_validate_detectors",
+    "fit_final_models",
+    "folds",
+    "stale_final_models",
+]
 
 CATEGORIES = ("subject", "lp", "corner", "iod")
 DETECTORS = ("LSTM", "CNN", "MLP")
@@ -95,9 +103,11 @@ class CVConfig:
     """Largest time-stretch factor s of the estimators' training windows (1: none); see the module docstring."""
     detector_force_augmentation: float = 1.0
     """Largest force factor f of the detectors' training windows (1: none); see the module docstring."""
-    final_estimator_window_factor: float | None = None
+    final_estimator_window_factor: float | None = 6.0
     """The deployed estimator's training windows as a multiple of ``estimator_windows`` (None: ``final_window_factor``,
-    as the detector's). The cross-validation does not use it."""
+    as the detector's). The cross-validation does not use it. 6: the cross-validation's 5000 windows leave the
+    estimators under-trained (their validation loss still falls at the 40th epoch), and the deployed model is not held
+    to the cross-validation's time budget (the README: its R^2 online in B from 0.84 to 0.94, 64 s more training)."""
 
     def __post_init__(self) -> None:
         for name, lowest, largest, meaning in (
@@ -130,8 +140,29 @@ class CVConfig:
             gpr_restarts=2,
             epochs=3,
             final_window_factor=1.5,
+            final_estimator_window_factor=None,  # the detector's 1.5: a smoke run, kept short
             seed=seed,
         )
+
+    def final_window_factor_of(self, which: str) -> float:
+        """The training windows of the deployed ``which`` ("detector" or "estimator"), as a multiple of the
+        cross-validation's per-fold count."""
+        if which == "estimator" and self.final_estimator_window_factor is not None:
+            return self.final_estimator_window_factor
+        return self.final_window_factor
+
+    def final_training_settings(self, which: str) -> dict:
+        """What the deployed ``which`` records of these settings (``training.config`` in its metadata), and what
+        :func:`stale_final_models` compares."""
+        augmentation = (
+            {
+                "amplitude_augmentation": self.estimator_amplitude_augmentation,
+                "time_stretch": self.estimator_time_stretch,
+            }
+            if which == "estimator"
+            else {"force_augmentation": self.detector_force_augmentation}
+        )
+        return {"epochs": self.epochs, "window_factor": self.final_window_factor_of(which)} | augmentation
 
 
 def folds(trials: list[TrialArrays], category: str) -> list[tuple[object, np.ndarray]]:
@@ -529,6 +560,19 @@ def fit_final_models(
     return results
 
 
+def stale_final_models(metas: dict[str, dict], cfg: CVConfig) -> str | None:
+    """Why the deployed models with metadata ``metas`` ({"detector": ..., "estimator": ...}) are not those ``cfg``
+    trains (the first setting that differs, or that they do not record), or None when they are."""
+    for which, meta in metas.items():
+        recorded = (meta.get("training") or {}).get("config") or {}
+        for key, asked in cfg.final_training_settings(which).items():
+            if key not in recorded:
+                return f"the {which} records no {key} (an older version's model)"
+            if recorded[key] != asked:
+                return f"the {which} was trained with {key} = {recorded[key]!r}, not {asked!r}"
+    return None
+
+
 def _final_job(job) -> tuple[str, dict]:
     from phri_sim.learning.artifacts import save_model
 
@@ -536,12 +580,10 @@ def _final_job(job) -> tuple[str, dict]:
     torch.set_num_threads(1)
     seed = _seed(cfg.seed, "final", which)
     rng = np.random.default_rng(seed)
-    f = cfg.final_window_factor
-    f_est = f if which == "detector" or cfg.final_estimator_window_factor is None else cfg.final_estimator_window_factor
     data = _training_sets(  # each model's job draws from its own generator: the other model's count does not matter
         np.arange(len(_TRIALS)),
-        int(f * cfg.detector_windows),
-        int(f_est * cfg.estimator_windows),
+        int(cfg.final_window_factor_of("detector") * cfg.detector_windows),
+        int(cfg.final_window_factor_of(which) * cfg.estimator_windows),
         rng,
         cfg.estimator_amplitude_augmentation,
         np.random.default_rng(_seed(seed, "amplitude")),
@@ -559,11 +601,6 @@ def _final_job(job) -> tuple[str, dict]:
         kind, task, target, x, y, groups = "CNN", "progress", "lambda", data["xe"], data["lambda"], data["ge"]
         window, norm, classes, training = ESTIMATOR_WINDOW, data["est_norm"], None, ESTIMATOR_TRAINING
     net, record = _train_net(kind, task, x, y, groups, cfg, seed)
-    augmentation = (
-        {"amplitude_augmentation": cfg.estimator_amplitude_augmentation, "time_stretch": cfg.estimator_time_stretch}
-        if which == "estimator"
-        else {"force_augmentation": cfg.detector_force_augmentation}
-    )
     save_model(
         folder,
         which,
@@ -574,7 +611,7 @@ def _final_job(job) -> tuple[str, dict]:
         normalizer=norm,
         arch=record["arch"],
         classes=classes,
-        training={**record, "config": asdict(training) | {"epochs": cfg.epochs} | augmentation},
+        training={**record, "config": asdict(training) | cfg.final_training_settings(which)},
         data=info,
     )
     return which, record
