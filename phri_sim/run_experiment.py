@@ -264,16 +264,16 @@ def run_learning(args, out: Path, quick: bool) -> None:
         reused = _usable(cv_path, read_cv_results, "cross-validation results", "computing them again")
         have_cv = reused is not None
     if args.skip_existing and have_models:
-        loaded = _usable(models, OnlineModels.load, "models", "training them again")
-        stale = loaded and stale_final_models(
-            {"detector": loaded.detector.meta, "estimator": loaded.estimator.meta}, cfg
-        )
-        if stale:
-            print(
-                f"Experiment A: the models in {models} are not this version's ({stale}); training them again "
-                "(--skip-existing)"
-            )
-        have_models = loaded is not None and not stale
+
+        def current_models(path: Path) -> OnlineModels:
+            """The models, loaded, if this version would train them so (else they are trained again)."""
+            loaded = OnlineModels.load(path)
+            stale = stale_final_models({"detector": loaded.detector.meta, "estimator": loaded.estimator.meta}, cfg)
+            if stale:
+                raise PhriSimError(f"not this version's: {stale}")
+            return loaded
+
+        have_models = _usable(models, current_models, "models", "training them again") is not None
     if args.skip_existing and have_cv and have_models:
         print(f"Experiment A: cross-validation and models exist in {out}, skipped (--skip-existing)")
         return
