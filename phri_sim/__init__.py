@@ -10,6 +10,10 @@ The flat API below covers the common uses; the submodules hold the rest. Command
 ``python -m phri_sim.figures``, ``python -m phri_sim.subjects {list,sample}``.
 """
 
+from phri_sim import _numba_cache
+
+_numba_cache.configure()  # before any module with kernels is imported: see phri_sim._numba_cache
+
 from phri_sim._version import __version__
 from phri_sim.admittance import DampingLevels, DampingSchedule, zoh_coefficients
 from phri_sim.data import Run, load_run

@@ -276,7 +276,13 @@ def read_json(path: str | Path) -> dict:
     try:
         value = json.loads(p.read_text())
     except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DatasetError(f"{p}: not readable as JSON ({exc})") from exc
+        hint = (
+            "; it holds only figures derived from the trials: delete it and run again with --resume to make it anew "
+            "(for an A run that computes the cross-validation again)"
+            if p.name == "summary.json"
+            else ""
+        )
+        raise DatasetError(f"{p}: not readable as JSON ({exc}){hint}") from exc
     if not isinstance(value, dict):
         raise DatasetError(f"{p}: not a run's JSON file (a JSON {type(value).__name__}, not an object)")
     return value

@@ -9,19 +9,18 @@ What it does, in order (see ``operators/README.md`` for the numbers and why):
 * **Idle.** Hands off, until the GRAB cue; then a reaction time and a reach of the arm to the handle.
 * **Tool-Attachment.** At the grip, a force transient, then holding the handle steady: a hand impedance around
   the grip position, with a slow drifting force, tremor and signal-dependent noise.
-* **Driving.** After GO and a reaction time the subject plans a reach from where the tool is to an aim point inside
-  the target (aim scatter scales with the target's size). The plan is minimum-jerk based: a primary movement whose
-  position follows I_s(a, b), the minimum-jerk profile when a = b = 3, skewed with b > a (peak speed early, long
-  deceleration), bowed sideways (curved path), that
-  stops short of its goal with an endpoint error; corrective submovements (more for small targets) remove the rest;
-  and a final slow approach along the surface normal reaches the surface at a non-zero speed. The planned duration
-  grows with the index of difficulty and the distance, per subject, and with the damping the subject expects.
-  The hand is an impedance (stiffness, damping) around the plan plus a feed-forward force from the subject's internal
-  model of the robot, ``m_hat a* + b_hat v*``; ``b_hat`` adapts within a fraction of a second to the damping the
-  subject feels (from its own force and the tool's motion). Forces saturate; when the tool lags far behind, the
-  subject re-plans from where it is, more slowly. When the robot turns noticeably heavier during the movement
-  (C3's adaptation), the subject slows its progress along the plan by the law that sets planned durations.
-  Late in the movement, vision corrects the lateral error.
+* **Driving.** After GO and a reaction time the subject plans a reach from where the tool is to an aim point inside the
+  target (aim scatter scales with the target's size). The plan is minimum-jerk based: a primary movement whose position
+  follows I_s(a, b), the minimum-jerk profile when a = b = 3, skewed with b > a (peak speed early, long deceleration),
+  bowed sideways (curved path), that stops short of its goal with an endpoint error; corrective submovements (more for
+  small targets) remove the rest; and a final slow approach along the surface normal reaches the surface at a non-zero
+  speed. The planned duration grows with the index of difficulty and the distance, per subject, and with the damping the
+  subject expects. The hand is an impedance (stiffness, damping) around the plan plus a feed-forward force from the
+  subject's internal model of the robot, ``m_hat a* + b_hat v*``; ``b_hat`` adapts within a fraction of a second to the
+  damping the subject feels (from its own force and the tool's motion; more slowly in a slow movement, which tells it
+  less). Forces saturate; when the tool lags far behind, the subject re-plans from where it is, more slowly. When the
+  robot turns noticeably heavier during the movement (C3's adaptation), the subject slows its progress along the plan by
+  the law that sets planned durations. Late in the movement, vision corrects the lateral error.
 * **Contact.** After a perception delay the subject pushes: the intended depth grows at a steady speed to a bit
   beyond 4 mm, with a feed-forward force from an internal model of the workpiece's stiffness that adapts to what it
   feels. Pressing outside the circle (no progress bar: the touch landed outside it) is noticed after a while and
@@ -51,6 +50,20 @@ from phri_sim.errors import ConfigError
 from phri_sim.subjects import SubjectParams
 
 __all__ = ["Cues", "Mode", "TaskGeometry", "TrialContext", "VirtualSubject"]
+
+FELT_DAMPING_MAX_NS_PER_M = 1500.0
+"""The most damping [Ns/m] one step's observation can tell the subject (it is clipped to [30, this]): the internal
+model of a robot heavier than this stays at it, so such a subject under-predicts its own force (documented, not
+refused: its expectation, ``TrialContext``, may go to 5000)."""
+_FELT_ACCEL_TAU_S = 0.008
+"""Time constant [s] of the felt acceleration's low-pass (a weight of 0.2 per 2 ms step)."""
+_FEEL_STEADY_BELOW_MPS = 0.015
+"""Speed [m/s] below which the felt damping updates only while the movement is not speeding up (the start of a
+movement, where the lag of the felt acceleration would read as damping)."""
+_FEEL_FULL_WEIGHT_MPS = 0.005
+"""Speed [m/s] from which the felt damping updates at its full rate (slower: weighted by the speed's share squared)."""
+_FEEL_MIN_SPEED_MPS = 1e-4
+"""Speed [m/s] below which the tool is taken to be at rest and the felt damping is left alone."""
 
 # Indices into a testbed signal row (phri_sim.testbed.SIGNAL_COLUMNS).
 _ROW_X, _ROW_V, _ROW_DEPTH, _ROW_CONTACT = 2, 5, 23, 24
@@ -133,8 +146,9 @@ class TrialContext:
     drilling: bool = False
 
     def __post_init__(self) -> None:
-        if not (10.0 <= self.expected_driving_damping_ns_per_m <= 5000.0):
-            raise ConfigError("expected_driving_damping_ns_per_m must be in [10, 5000] Ns/m")
+        b = self.expected_driving_damping_ns_per_m
+        if not (10.0 <= b <= 5000.0):
+            raise ConfigError(f"expected_driving_damping_ns_per_m must be in [10, 5000] Ns/m, got {b!r}")
         if not (0.0005 <= self.depth_target_m <= 0.02):
             raise ConfigError("depth_target_m must be in [0.5, 20] mm")
         if not (0.0005 <= self.dt_s <= 0.02):
@@ -227,9 +241,11 @@ def _hand_force(
 ) -> None:
     """The hand's force for one step: impedance around the intent, internal-model feed-forward, noise, limits."""
     dt = hp[_H_DT]
-    # The subject feels the tool's acceleration (the forearm moves with the handle).
+    # The subject feels the tool's acceleration (the forearm moves with the handle), low-passed with a time constant
+    # of its own, whatever the control period.
+    smooth = dt / (_FELT_ACCEL_TAU_S + dt)
     for i in range(3):
-        hs[_S_AX + i] += 0.2 * ((v[i] - hs[_S_VPX + i]) / dt - hs[_S_AX + i])
+        hs[_S_AX + i] += smooth * ((v[i] - hs[_S_VPX + i]) / dt - hs[_S_AX + i])
         hs[_S_VPX + i] = v[i]
     n0, n1, n2 = hp[_H_NX], hp[_H_NY], hp[_H_NZ]
     if vision == 1:
@@ -265,14 +281,22 @@ def _hand_force(
         hs[_S_FSX + i] += act * (f[i] * scale - hs[_S_FSX + i])
         f[i] = hs[_S_FSX + i]
     # Adapt the internal model of the damping to what is felt: the share of the own force not explained by inertia,
-    # per unit speed, along the motion.
+    # per unit speed, along the motion. Below _FEEL_STEADY_BELOW_MPS it is felt only while the movement is not
+    # speeding up: at the start of a movement inertia dominates, and the lag of the felt acceleration would read as
+    # damping. The share over the speed errs as 1/speed (force noise), so below _FEEL_FULL_WEIGHT_MPS the update is
+    # weighted by the square of the speed's share (an inverse-variance weight): a damping rise in the slow final
+    # approach (C3's adaptation, which slows the tool to a few mm/s) is still felt.
     speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    if speed > 0.015 and kind == _K_TRACK:
-        along = 0.0
+    if speed > _FEEL_MIN_SPEED_MPS and kind == _K_TRACK:
+        own, inertia = 0.0, 0.0
         for i in range(3):
-            along += (f[i] - hp[_H_MHAT] * hs[_S_AX + i]) * v[i] / speed
-        b_obs = min(max(along / speed, 30.0), 1500.0)
-        hs[_S_BHAT] += dt / hp[_H_TAU_B] * (b_obs - hs[_S_BHAT])
+            own += f[i] * v[i] / speed
+            inertia += hp[_H_MHAT] * hs[_S_AX + i] * v[i] / speed
+        weight = min(1.0, (speed / _FEEL_FULL_WEIGHT_MPS) ** 2)
+        if speed < _FEEL_STEADY_BELOW_MPS and inertia > 0.0:
+            weight = 0.0
+        b_obs = min(max((own - inertia) / speed, 30.0), FELT_DAMPING_MAX_NS_PER_M)
+        hs[_S_BHAT] += weight * dt / hp[_H_TAU_B] * (b_obs - hs[_S_BHAT])
     if kind == _K_PUSH and depth > 0.0005:
         along = f[0] * n0 + f[1] * n1 + f[2] * n2
         k_obs = min(max(along / depth, 500.0), 100000.0)

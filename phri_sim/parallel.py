@@ -9,15 +9,17 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
+import signal
 import socket
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
 from tqdm import tqdm
 
-from phri_sim.errors import ConfigError, MissingDependencyError
+from phri_sim.errors import ConfigError, MissingDependencyError, PhriSimError
 
 __all__ = ["BACKENDS", "MAX_WORKERS_PER_CORE", "check_backend", "default_workers", "imap_unordered", "ray_session"]
 
@@ -82,7 +84,7 @@ def ray_session(backend: str, address: str | None = None) -> Iterator[None]:
         yield
         return
     try:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        _ray_init(ray, address)
     except Exception as exc:  # Ray raises ConnectionError, RuntimeError or ValueError, by the address it is given
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         where = f" at {address}" if address else ""
@@ -93,12 +95,36 @@ def ray_session(backend: str, address: str | None = None) -> Iterator[None]:
         ray.shutdown()
 
 
+def _ray_init(ray, address: str | None) -> None:
+    """``ray.init``, keeping this process's SIGTERM handler (Ray installs one that exits without a word)."""
+    try:
+        handler = signal.getsignal(signal.SIGTERM)
+    except ValueError:  # not the main thread
+        handler = None
+    try:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    finally:
+        if handler is not None:
+            with contextlib.suppress(ValueError, TypeError):
+                signal.signal(signal.SIGTERM, handler)
+
+
 def default_workers() -> int:
     """All the cores this process may use."""
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
+
+
+def _init_pool_worker(initializer: Callable[[], Any] | None) -> None:
+    """A local pool's worker: the process set-up, then ``initializer``."""
+    # A forked worker inherits the parent's SIGTERM handler (run_experiment turns SIGTERM into an interrupt); here it
+    # must just end the worker. And a worker must not outlive its parent (killed with SIGKILL, or by the OOM killer):
+    # on Linux the kernel sends it SIGTERM when the parent dies.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _die_with_parent()
+    _both_initializers(initializer)
 
 
 def _init_worker() -> None:
@@ -110,6 +136,22 @@ def _init_worker() -> None:
         torch.set_num_threads(1)
     except ImportError:
         pass
+
+
+def _die_with_parent() -> None:
+    """Ask the kernel to end this process when its parent dies (Linux: ``prctl(PR_SET_PDEATHSIG)``; else nothing)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    parent = multiprocessing.parent_process()
+    if parent is not None and os.getppid() != parent.pid:  # the parent died before the request was made
+        os._exit(1)
 
 
 def _progress(total: int, desc: str, unit: str, enabled: bool) -> tqdm:
@@ -172,12 +214,13 @@ def _both_initializers(initializer: Callable[[], Any] | None) -> None:
 def _pool_map(fn, items, workers, bar, initializer) -> Iterable[tuple[int, Any]]:
     methods = multiprocessing.get_all_start_methods()
     context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    with ProcessPoolExecutor(
+    pool = ProcessPoolExecutor(
         max_workers=min(workers, len(items)),
         mp_context=context,
-        initializer=_both_initializers,
+        initializer=_init_pool_worker,
         initargs=(initializer,),
-    ) as pool:
+    )
+    try:
         pending = {}
         queue = list(enumerate(items))
         queue.reverse()
@@ -189,8 +232,33 @@ def _pool_map(fn, items, workers, bar, initializer) -> Iterable[tuple[int, Any]]
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 i = pending.pop(future)
-                yield i, future.result()
+                result = future.result()
+                yield i, result
                 bar.update(1)
+    except BrokenProcessPool:  # from a job's result or from the next submit: the pool is unusable either way
+        _stop_workers(pool)
+        raise PhriSimError(
+            "a worker process died (killed, or out of memory?); what had finished is kept (a collection: finish it "
+            "with --resume)"
+        ) from None
+    except BaseException:
+        # An interrupt (Ctrl-C reaches the workers too; SIGTERM, turned into one by run_experiment, only this
+        # process): the jobs in flight are abandoned, not waited for, so that the run stops now.
+        _stop_workers(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Cancel the queued jobs and end the worker processes now (an atomic writer killed mid-file leaves only a
+    temporary file, which the next run removes)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # the executor has no public handle
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.terminate()
+    for process in processes:
+        process.join(timeout=5.0)
 
 
 def _ray_map(fn, items, address, bar, initializer) -> Iterable[tuple[int, Any]]:
@@ -202,7 +270,7 @@ def _ray_map(fn, items, address, bar, initializer) -> Iterable[tuple[int, Any]]:
         ) from exc
     started_here = not ray.is_initialized()
     if started_here:
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        _ray_init(ray, address)
 
     def job(item):
         _both_initializers(initializer)

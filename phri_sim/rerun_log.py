@@ -70,7 +70,7 @@ if TYPE_CHECKING:
     import pandas as pd
     import rerun
 
-__all__ = ["PHASE_NAMES", "log_trial", "trial_entity_path", "write_recording"]
+__all__ = ["PHASE_NAMES", "check_recording_possible", "log_trial", "trial_entity_path", "write_recording"]
 
 PHASE_NAMES: dict[int, str] = {0: "Idle", 1: "Tool-Attachment", 2: "Driving", 3: "Contact"}
 """The phases of a trial, by the integer code of the ``phase`` column."""
@@ -104,6 +104,21 @@ def _rerun() -> Any:
     except ImportError as exc:  # pragma: no cover - exercised only without the SDK
         raise MissingDependencyError(_INSTALL_HINT) from exc
     return rerun
+
+
+_RERUN_OFF = ("0", "off", "false", "no")
+
+
+def check_recording_possible() -> None:
+    """Refuse now, before a long collection, what would stop :func:`write_recording` after it.
+
+    Raises:
+        MissingDependencyError: Rerun is not installed.
+        ConfigError: Rerun logging is disabled in this process (the ``RERUN`` environment variable is off).
+    """
+    _rerun()
+    if os.environ.get("RERUN", "").strip().lower() in _RERUN_OFF:
+        raise ConfigError(f"Rerun logging is disabled in this process (RERUN={os.environ['RERUN']!r})")
 
 
 def trial_entity_path(trial_id: str) -> str:
@@ -477,6 +492,7 @@ def write_recording(
             disabled in this process (the ``RERUN`` environment variable is off).
     """
     rr = _rerun()
+    check_recording_possible()  # before a stream exists: a disabled one warns on every call
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     # A fresh name beside the target (same file system, so os.replace is atomic); Rerun creates the file itself.

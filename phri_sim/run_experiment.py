@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import signal
 import sys
 import tempfile
 from pathlib import Path
@@ -192,10 +193,17 @@ def run_collection(
     if args.skip_existing and (out / "trials.parquet").is_file():
         check_same_run(out, experiment, options, quick)  # skipping must not pass another run off as this one
         check_writable(out)  # the report, and the stages after this one, write in it
-        print(f"Experiment {name}: collection exists in {out}, skipped (--skip-existing)")
         from phri_sim.data import load_run
 
-        _refuse_no_completed_trial(name, out, load_run(out).trials)
+        run = load_run(out)
+        _refuse_no_completed_trial(name, out, run.trials)
+        missing = [i for i in run.ok_trials.trial_id if not run.signals_path(i).is_file()]
+        if missing:  # trials.parquet alone does not make a run complete
+            raise PhriSimError(
+                f"{out}: {len(missing)} completed trials have no signals file (e.g. {missing[0]}); finish the run "
+                "with --resume"
+            )
+        print(f"Experiment {name}: collection exists in {out}, skipped (--skip-existing)")
         try:  # from the stored summary: this version's report of the data that are there
             if not rewrite_report(out):
                 print(
@@ -418,6 +426,14 @@ def run_online(args, experiment: ExperimentDef, folder: str, quick: bool) -> Pat
     return out
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, taken the way Ctrl-C is: the workers are stopped and the finished trials kept."""
+
+
+def _interrupted_by_sigterm(signum, frame) -> None:
+    raise _Terminated
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.workers is not None and args.workers < 1:
@@ -448,6 +464,12 @@ def main(argv: list[str] | None = None) -> int:
         _parser().error("--rerun-trials names no trial: give a number of trials (at least 1) or trial ids")
     if args.experiment == "quick" and args.out is not None:
         _parser().error("--out does not apply to quick: it writes runs/A-quick, runs/B-quick and runs/C-quick")
+    installed, previous_sigterm = False, None
+    try:
+        previous_sigterm = signal.signal(signal.SIGTERM, _interrupted_by_sigterm)
+        installed = True
+    except ValueError:  # called from another thread than the main one: leave the signal alone
+        pass
     try:
         names = ("A", "B", "C") if args.experiment == "quick" else (args.experiment,)
         quick = args.quick or args.experiment == "quick"
@@ -467,7 +489,10 @@ def main(argv: list[str] | None = None) -> int:
             )
         _check_rerun_trials(args, definitions)
         if args.rerun is not None:
+            from phri_sim.rerun_log import check_recording_possible
+
             _check_rerun_path(Path(args.rerun))
+            check_recording_possible()  # the SDK installed and enabled: found out now, not after the collection
         # Each definition is read once, here; the stages get the parsed (and, for quick, reduced) experiment.
         if args.experiment == "quick":
             a, b, c = definitions
@@ -494,9 +519,12 @@ def main(argv: list[str] | None = None) -> int:
     except PhriSimError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print("interrupted: finished trials are kept; finish with --resume", file=sys.stderr)
-        return 130
+        return 143 if isinstance(exc, _Terminated) else 130  # the shells' codes for SIGTERM and SIGINT
+    finally:
+        if installed:
+            signal.signal(signal.SIGTERM, previous_sigterm if previous_sigterm is not None else signal.SIG_DFL)
     return 0
 
 

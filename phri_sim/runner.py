@@ -306,8 +306,9 @@ def _prepare(out: Path, info: dict, options: CollectionOptions) -> None:
     except OSError as exc:
         reason = exc.strerror or exc
         raise DatasetError(f"{out}: cannot create the run folder ({reason}); choose another --out") from None
-    for stale in (out / "signals").glob(".*.tmp"):  # left by a killed writer
-        stale.unlink()
+    for stale in [*out.glob(".*.tmp"), *(out / "signals").glob(".*.tmp")]:  # left by a killed atomic writer
+        if stale.is_file():
+            stale.unlink()
     atomic_write_json(run_json, info)
 
 

@@ -253,3 +253,78 @@ def test_force_scaled_windows_against_an_independent_construction(trials):
     plain = windows(norm(t.detector), ends, DETECTOR_WINDOW, 0)
     one = crossval._force_scaled_detector_windows(t, ends, norm, 1.0 + 1e-12, np.random.default_rng(5))
     np.testing.assert_allclose(one, plain, atol=1e-5)
+
+
+@pytest.mark.parametrize("value", [-0.1, 1.5, math.nan, True, "0.2", None])
+def test_onset_jitter_out_of_range_is_refused(value):
+    with pytest.raises(ConfigError, match="estimator_onset_jitter_s"):
+        CVConfig(estimator_onset_jitter_s=value)
+
+
+def test_onset_jitter_defaults_to_none_and_does_not_combine_with_the_time_stretch():
+    assert CVConfig().estimator_onset_jitter_s == 0.0 == CVConfig.quick().estimator_onset_jitter_s
+    with pytest.raises(ConfigError, match="cannot be combined"):
+        CVConfig(estimator_onset_jitter_s=0.2, estimator_time_stretch=1.5)
+
+
+def test_onset_jitter_changes_only_the_estimator_windows(trials):
+    plain, jittered = _plain_and_augmented(trials, onset_jitter_s=0.2, onset_rng=np.random.default_rng(9))
+    for key in ("xd", "yd", "gd", "tau", "lambda", "ge"):
+        np.testing.assert_array_equal(plain[key], jittered[key])
+    assert plain["est_norm"] == jittered["est_norm"]
+    changed = ~np.all(plain["xe"] == jittered["xe"], axis=(1, 2))
+    assert 0.5 < changed.mean() < 1.0  # a window that starts 8 s after the onset does not reach back to it
+
+
+def test_jittered_windows_against_an_independent_construction(trials):
+    t = trials[0]
+    ends = np.array([t.start, t.start + 10, t.start + 60, t.start + 300, t.stop - 1])
+    norm = crossval.Normalizer.fit(t.estimator[t.start : t.stop])
+    jitter_s = 0.2
+    got = crossval._augmented_estimator_windows(t, ends, norm, 1.0, None, 1.0, None, jitter_s, np.random.default_rng(3))
+    shifts = np.random.default_rng(3).uniform(-jitter_s, jitter_s, len(ends))
+    spacing = ESTIMATOR_WINDOW.downsample
+    mean, std = np.asarray(norm.mean), np.asarray(norm.std)
+    for k, end in enumerate(ends):
+        # The onset the fill starts from: shifted, whole steps, never past the window's end.
+        onset = min(t.start + round(shifts[k] / 0.002), end)
+        for j in range(ESTIMATOR_WINDOW.steps):
+            step = end - spacing * (ESTIMATOR_WINDOW.steps - 1 - j)
+            expected = np.zeros(2) if step < onset else (t.estimator[step] - mean) / std
+            np.testing.assert_allclose(got[k, j], expected, rtol=1e-5, atol=1e-5)
+    # The shifts reach both ways: some window reads the hold before t_d, some zeroes movement after it.
+    idx = window_indices(ends, ESTIMATOR_WINDOW)
+    plain = windows(norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start)
+    assert np.any(got[idx < t.start] != 0.0) and np.any((got == 0.0).all(axis=-1) & (idx >= t.start))
+    assert not np.array_equal(got, plain)
+
+
+def test_a_model_made_before_the_onset_jitter_existed_is_current_only_without_it():
+    metas = {
+        "detector": {"training": {"config": {"epochs": 40, "window_factor": 2.0, "force_augmentation": 1.0}}},
+        "estimator": {
+            "training": {
+                "config": {"epochs": 40, "window_factor": 6.0, "amplitude_augmentation": 1.0, "time_stretch": 1.0}
+            }
+        },
+    }
+    cfg = CVConfig()
+    assert crossval.stale_final_models(metas, cfg) is None
+    jittered = replace(cfg, estimator_onset_jitter_s=0.2)
+    assert (
+        crossval.stale_final_models(metas, jittered)
+        == "the estimator records no onset_jitter_s (an older version's model)"
+    )
+    metas["estimator"]["training"]["config"]["onset_jitter_s"] = 0.2
+    assert crossval.stale_final_models(metas, jittered) is None
+    assert crossval.stale_final_models(metas, cfg) == "the estimator was trained with onset_jitter_s = 0.2, not 0.0"
+
+
+def test_a_configuration_recorded_before_the_onset_jitter_reads_as_todays_default():
+    import dataclasses
+
+    today = dataclasses.asdict(CVConfig())
+    recorded = {k: v for k, v in today.items() if k != "estimator_onset_jitter_s"}
+    assert crossval.with_later_fields(recorded) == today
+    jittered = dataclasses.asdict(CVConfig(estimator_onset_jitter_s=0.2))
+    assert crossval.with_later_fields(jittered) == jittered  # a recorded value is kept

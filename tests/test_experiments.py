@@ -120,6 +120,10 @@ def test_bad_subject_parameters(tmp_path):
         SubjectParams(max_force_n=-3.0)
     with pytest.raises(ConfigError, match="outside"):
         SubjectParams(reach_s=True)  # a bool is not a number of seconds
+    # The ranges are those the per-movement draws are clipped to: a value outside would act as the clip's bound.
+    for name, value in (("primary_time_fraction", 0.3), ("primary_time_fraction", 1.0), ("primary_fraction", 0.5)):
+        with pytest.raises(ConfigError, match=name):
+            SubjectParams(**{name: value})
     path = tmp_path / "s.toml"
     path.write_text("[subjects.X]\nmax_forse_n = 3\n")
     with pytest.raises(ConfigError, match="unknown parameters"):
@@ -237,6 +241,8 @@ def test_bad_task_geometry_and_trial_context():
         TrialContext(dt_s=0.0)
     with pytest.raises(ConfigError, match="max_duration_s"):
         TrialContext(max_duration_s=-1.0)
+    with pytest.raises(ConfigError, match=r"in \[10, 5000\] Ns/m, got 6000"):
+        TrialContext(expected_driving_damping_ns_per_m=6000.0)
     assert TaskGeometry(home, centre, 0.01, 4.0).iod == 4.0
 
 

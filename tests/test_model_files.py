@@ -278,3 +278,44 @@ def test_training_refuses_the_windows_of_a_single_trial():
         train(net, x, y, np.zeros(40, dtype=int), "subtask", DETECTOR_TRAINING, seed=0)
     history = train(net, x, y, np.arange(40) // 10, "subtask", replace(DETECTOR_TRAINING, epochs=1), seed=0)
     assert history.epochs_run == 1
+
+
+def test_non_finite_weights_are_refused(good, bad):
+    state = torch.load(io.BytesIO((good / "detector.pt").read_bytes()), weights_only=True)
+    name = sorted(state)[0]
+    state[name] = state[name].clone()
+    state[name].view(-1)[0] = math.nan
+    _weights(bad, _saved(state))  # the checksum matches: only the content is wrong
+    _refused(bad, "detector.pt", rf"into its architecture \(non-finite weights in {re.escape(name)}\)")
+
+
+def test_features_computed_otherwise_are_refused_and_an_older_record_is_read_as_todays(good, bad):
+    _edit(bad, lambda meta: meta.pop("feature_constants"))
+    assert _load(bad).meta.get("feature_constants") is None  # made before the constants were recorded
+    _edit(bad, lambda meta: meta.update(feature_constants={"sample_period_s": 0.001, "acceleration_lag_steps": 8}))
+    _refused(bad, "detector.json", "its features were computed with")
+    assert json.loads((good / "detector.json").read_text())["feature_constants"] == {
+        "sample_period_s": 0.002,
+        "acceleration_lag_steps": 8,
+    }
+
+
+def test_training_that_diverges_is_an_error_not_a_model():
+    import numpy as np
+
+    from phri_sim.learning.training import ESTIMATOR_TRAINING, train
+
+    x = np.random.default_rng(0).normal(size=(40, 125, 2)).astype(np.float32)
+    x[3, 5, 0] = np.nan  # one NaN input poisons the loss
+    net = build_network(architecture("cnn", 2, 1, 125))
+    with pytest.raises(ConfigError, match="training diverged at epoch 1"):
+        train(net, x, np.linspace(0, 1, 40), np.arange(40) // 10, "progress", replace(ESTIMATOR_TRAINING, epochs=2), 0)
+
+
+def test_a_normalizer_is_not_fitted_on_non_finite_samples():
+    import numpy as np
+
+    samples = np.ones((10, 3))
+    samples[4, 1] = np.inf
+    with pytest.raises(ConfigError, match="non-finite samples"):
+        Normalizer.fit(samples)

@@ -8,16 +8,16 @@ import re
 import time
 from pathlib import Path
 
+import matplotlib  # a dependency of the package (phri_sim.figures): fail, not skip, without it
 import numpy as np
 import pandas as pd
 import pytest
 
-matplotlib = pytest.importorskip("matplotlib")
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from phri_sim import plotting  # noqa: E402
+from phri_sim import plotting
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))

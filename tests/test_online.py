@@ -84,6 +84,16 @@ def test_voting_buffer_majority_of_100_steps(models_dir):
     np.testing.assert_array_equal(switch + 1, [250, 550, 1550])
 
 
+def test_a_tie_in_the_voting_buffer_keeps_the_current_subtask(models_dir):
+    # Tool-Attachment, then Idle and Tool-Attachment in turn: every vote from there on is a 50/50 tie, which must
+    # keep Tool-Attachment (argmax alone would pick Idle, the lower index).
+    policy = OnlinePolicy("C2", OnlineModels.load(models_dir))
+    _script(policy, lambda k: 1 if k < 300 or k % 2 else 0)
+    _run(policy, 1000)
+    assert policy.phase_pred[100] == 1
+    assert np.all(policy.phase_pred[100:1000] == 1)
+
+
 def test_the_step_a_trial_stopped_on_keeps_the_outputs_in_force(models_dir):
     # A protective stop ends the trial inside the testbed's step, before the policy sees that step: its row holds
     # the outputs of the step before (it read Idle, 0, and was scored so).

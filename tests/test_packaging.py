@@ -47,3 +47,39 @@ def test_public_api():
     for name in phri_sim.__all__:
         assert hasattr(phri_sim, name), name
     assert phri_sim.__version__
+
+
+def test_numba_cache_is_keyed_by_every_kernel_source(tmp_path):
+    import re
+
+    import numpy as np
+    from numba.core import caching
+
+    from phri_sim import _numba_cache
+    from phri_sim.sensing import compensate_payload
+
+    # Every module that defines a compiled kernel is in the key (a kernel calls into the others' compiled functions).
+    root = Path(phri_sim.__file__).parent
+    defining = {
+        p.relative_to(root).as_posix() for p in root.rglob("*.py") if re.search(r"numba\.njit|@njit", p.read_text())
+    }
+    assert defining <= set(_numba_cache.KERNEL_SOURCES), defining - set(_numba_cache.KERNEL_SOURCES)
+    # The package's kernels are stamped with the digest of all those sources; others' functions are not ours.
+    assert _numba_cache.configure()  # idempotent: already done at import
+    ours = [c for c in caching.CacheImpl._locator_classes if getattr(c, "phri_sim_digest", None)]
+    assert len(ours) == 2 and caching.CacheImpl._locator_classes[:2] == ours
+    out = np.empty(3)
+    compensate_payload(np.zeros(3), np.zeros(3), np.eye(3).ravel().copy(), 1.0, np.zeros(3), out)
+    locator = compensate_payload._cache._impl._locator
+    assert locator.get_source_stamp()[1] == _numba_cache.kernel_sources_digest()
+    outside = tmp_path / "mine.py"
+    outside.write_text("def f():\n    return 1\n")
+    assert all(c.from_function(compensate_payload.py_func, str(outside)) is None for c in ours)
+    # An edit of a module that another one's kernel calls into (not the kernel's own file) changes the stamp.
+    copy = tmp_path / "phri_sim"
+    for name in _numba_cache.KERNEL_SOURCES:
+        (copy / name).parent.mkdir(parents=True, exist_ok=True)
+        (copy / name).write_bytes((root / name).read_bytes())
+    assert _numba_cache.kernel_sources_digest(copy) == _numba_cache.kernel_sources_digest()
+    (copy / "sensing.py").write_text((copy / "sensing.py").read_text() + "\n# edited\n")
+    assert _numba_cache.kernel_sources_digest(copy) != _numba_cache.kernel_sources_digest()

@@ -12,7 +12,7 @@ from phri_sim.learning.features import DETECTOR_WINDOW, ESTIMATOR_WINDOW
 
 def test_quick_a_collects_cross_validates_and_trains(quick_runs):
     run = load_run(quick_runs["A"])
-    assert (run.trials.status == "ok").mean() > 0.9
+    assert (run.trials.status == "ok").all(), run.trials.error[run.trials.status != "ok"].tolist()  # deterministic
     cv = run.cv_results
     assert set(cv.category) == {"subject", "lp", "corner", "iod"}
     assert {"LSTM", "CNN", "MLP", "LSTM-t", "CNN-x", "GPR-x", "DTW-t", "MJ-x"} <= set(cv.model)
@@ -47,7 +47,7 @@ def test_quick_b_and_c_run_the_models_online(quick_runs):
     assert set(c.trials.workpiece) == {"drill"}
     for run in (b, c):
         ok = run.ok_trials
-        assert len(ok) >= len(run.trials) - 1
+        assert len(ok) == len(run.trials), run.trials.error[run.trials.status != "ok"].tolist()
         signals = {t: run.signals(t, columns=["phase", "phase_pred", "progress_est"]) for t in ok.trial_id}
         truth = np.concatenate([s.phase.to_numpy() for s in signals.values()])
         pred = np.concatenate([s.phase_pred.to_numpy() for s in signals.values()])

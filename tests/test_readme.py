@@ -30,7 +30,15 @@ def test_own_controller_example_runs_and_its_policy_drives_the_damping():
     # The trial kept the C3 trial's seed (the same subject noise) under the example's own controller name ...
     assert spec.controller == "C3" and result.summary["controller"] == "mine"
     assert result.summary["seed"] == spec.seed
-    # ... and the damping followed the example's law: b_low while moving, b_high when slow, blended in between.
-    b = result.signals["b"].to_numpy()
-    assert np.isclose(b.min(), 100.0, atol=1.0) and np.isclose(b.max(), 500.0, atol=1.0)
+    # ... and the damping followed the example's law: b_high once the tip has been slower than 1 cm/s for longer than
+    # the 200 ms blend, b_low once it has been faster for as long (inverting the law fails here).
+    s = result.signals
+    b = s["b"].to_numpy()
+    slow = np.linalg.norm(s[["vx", "vy", "vz"]].to_numpy(), axis=1) < 0.01
+    settled = 110  # steps: the 100-step blend and a step of delay
+    run_slow = np.convolve(slow, np.ones(settled), "full")[: len(slow)] == settled
+    run_fast = np.convolve(~slow, np.ones(settled), "full")[: len(slow)] == settled
+    assert run_slow.sum() > 500 and run_fast.sum() > 200, (run_slow.sum(), run_fast.sum())
+    np.testing.assert_allclose(b[run_slow], 500.0, atol=1.0)
+    np.testing.assert_allclose(b[run_fast], 100.0, atol=1.0)
     assert np.isfinite([result.summary["effort_j"], result.summary["osc_peak"]]).all()

@@ -23,7 +23,9 @@ BODIES = ("link0", "link1", "link4", "link7", "ee_mount", "handle", "motor", "dr
 
 @pytest.fixture(scope="module")
 def rr():
-    return pytest.importorskip("rerun")
+    import rerun  # a dependency of the package, not an extra: a broken install must fail here, not skip
+
+    return rerun
 
 
 @pytest.fixture(scope="module")
@@ -204,7 +206,8 @@ def test_import_without_rerun_gives_install_hint(tmp_path: Path) -> None:
 
 def test_rerun_switched_off_is_a_clear_error(tmp_path: Path) -> None:
     # RERUN=off disables every recording stream of the process: the writer says so instead of writing an empty file.
-    pytest.importorskip("rerun")
+    import rerun  # noqa: F401  (a dependency: fail, not skip, without it)
+
     code = (
         "import phri_sim.rerun_log as m\n"
         "from phri_sim.errors import ConfigError\n"
@@ -217,3 +220,17 @@ def test_rerun_switched_off_is_a_clear_error(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120, check=True)
     assert "CONFIG-ERROR: Rerun logging is disabled" in out.stdout, out.stdout + out.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_asked_for_a_disabled_recording_stops_before_it_starts(tmp_path: Path) -> None:
+    # Not after a collection of many minutes, which the recording would then have stopped short of its report.
+    import rerun  # noqa: F401  (a dependency: fail, not skip, without it)
+
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1]), "RERUN": "off"}
+    command = [sys.executable, "-m", "phri_sim.run_experiment", "C", "--quick", "--out", str(tmp_path / "C")]
+    out = subprocess.run(
+        [*command, "--rerun", str(tmp_path / "x.rrd")], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert out.stderr.strip().splitlines() == ["error: Rerun logging is disabled in this process (RERUN='off')"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

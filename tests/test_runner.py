@@ -721,10 +721,40 @@ def test_a_corrupt_summary_fails_a_resume_before_any_trial_runs(definition, refe
     assert main([str(definition), "--out", str(out), "--no-progress", "--resume"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "summary.json: not readable as JSON" in err[0], err
+    assert "delete it and run again with --resume" in err[0]
     assert not victim.exists()  # nothing ran
     assert {k: v for k, v in _files(out).items() if k != victim.name} == {
         k: v for k, v in before.items() if k != victim.name
     }
+    # What the message says works: the summary is derived data, made anew by the resume.
+    (out / "summary.json").unlink()
+    assert main([str(definition), "--out", str(out), "--no-progress", "--resume"]) == 0
+    assert _files(out) == before
+    assert json.loads((out / "summary.json").read_text())["collection"]["trials"]["ok"] == 8
+
+
+def test_skip_existing_refuses_a_run_with_a_missing_signals_file(definition, reference, tmp_path, capsys):
+    out = tmp_path / "run"
+    before = _copy_run(reference, out)
+    victim = sorted((out / "signals").glob("*.parquet"))[0]
+    victim.unlink()
+    assert main([str(definition), "--out", str(out), "--no-progress", "--skip-existing"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "1 completed trials have no signals file" in err[0] and "--resume" in err[0], err
+    assert main([str(definition), "--out", str(out), "--no-progress", "--resume"]) == 0
+    assert _files(out) == before
+
+
+def _die(_job):
+    os._exit(3)  # a worker killed from outside (SIGKILL, the OOM killer) leaves the pool the same way
+
+
+def test_a_worker_that_dies_is_one_line_not_a_traceback():
+    from phri_sim.errors import PhriSimError
+    from phri_sim.parallel import imap_unordered
+
+    with pytest.raises(PhriSimError, match=r"a worker process died \(killed, or out of memory\?\)"):
+        list(imap_unordered(_die, [1, 2, 3], workers=2, progress=False))
 
 
 def test_a_custom_definition_runs_without_experiment_a(definition, tmp_path, monkeypatch):
@@ -768,3 +798,51 @@ def test_overwrite_removes_a_link_in_the_run_not_what_it_points_to(definition, r
     assert main([str(definition), "--out", str(out), "--no-progress", "--workers", "1", "--overwrite"]) == 0
     assert not (out / "models").exists() and (elsewhere / "detector.pt").read_bytes() == b"kept"
     assert _files(out) == _files(reference)
+
+
+def test_a_resume_removes_what_a_killed_atomic_writer_left(definition, reference, tmp_path):
+    out = tmp_path / "run"
+    before = _copy_run(reference, out)
+    left = [out / ".trials.parquet.k3j2.tmp", out / "signals" / ".A-x.parquet.9f.tmp"]
+    for path in left:
+        path.write_bytes(b"half a file")
+    assert main([str(definition), "--out", str(out), "--no-progress", "--resume"]) == 0
+    assert not any(path.exists() for path in left)
+    assert _files(out) == before
+
+
+_SIGTERM_PROBE = """
+import os, signal, sys, threading, time
+import multiprocessing
+from phri_sim.parallel import imap_unordered
+from phri_sim.run_experiment import _Terminated, _interrupted_by_sigterm
+
+def slow(x):
+    time.sleep(20)
+    return x
+
+if __name__ == "__main__":
+    signal.signal(signal.SIGTERM, _interrupted_by_sigterm)
+    threading.Timer(2.0, os.kill, (os.getpid(), signal.SIGTERM)).start()
+    start = time.monotonic()
+    try:
+        list(imap_unordered(slow, list(range(4)), workers=2, progress=False))
+    except _Terminated:
+        print("terminated after", round(time.monotonic() - start, 1), "s; workers left",
+              len(multiprocessing.active_children()))
+"""
+
+
+def test_sigterm_stops_the_workers_at_once_instead_of_waiting_for_their_jobs(tmp_path):
+    probe = tmp_path / "probe.py"
+    probe.write_text(_SIGTERM_PROBE)
+    out = subprocess.run([sys.executable, str(probe)], capture_output=True, text=True, timeout=120)
+    line = out.stdout.strip()
+    assert line.startswith("terminated after") and line.endswith("workers left 0"), out.stdout + out.stderr
+    assert float(line.split()[2]) < 12.0  # the 20 s jobs were not waited for
+
+
+def test_main_restores_the_sigterm_handler_it_installed(definition, tmp_path):
+    before = signal.getsignal(signal.SIGTERM)
+    assert main([str(definition), "--out", str(tmp_path / "run"), "--no-progress", "--workers", "1"]) == 0
+    assert signal.getsignal(signal.SIGTERM) is before

@@ -12,6 +12,7 @@ import pytest
 
 from phri_sim.driving_stats import driving_trial_stats
 from phri_sim.experiments import load_experiment
+from phri_sim.human import VirtualSubject
 from phri_sim.parallel import imap_unordered
 from phri_sim.policies import FixedDamping, RuleBasedDetector
 from phri_sim.subjects import load_subjects
@@ -261,3 +262,51 @@ def test_a_drilling_subject_feeds_at_its_own_pace_below_its_force_cap():
         middle = cutting & (s.depth > 0.001) & (s.depth < 0.003)
         last = cutting & (s.depth > 0.0035)
         assert np.median(-s.fenv_x[last]) > 0.9 * np.median(-s.fenv_x[middle]), subject
+
+
+@dataclass
+class _HeavierOnceSlow(RuleBasedDetector):
+    """Experiment A's rule, except that the damping rises to b_high once the tool, past its peak speed in Driving,
+    has slowed below ``below_mps``: a rise in the slow final approach."""
+
+    below_mps: float = 0.012
+    t_rise: float = field(default=math.inf, init=False)
+    _peak_mps: float = field(default=0.0, init=False)
+
+    def update(self, t: float, row: np.ndarray, cues) -> float:
+        b = super().update(t, row, cues)
+        if self.phase == 2:
+            speed = float(np.linalg.norm(row[5:8]))  # the row's velocity (testbed.SIGNAL_COLUMNS)
+            self._peak_mps = max(self._peak_mps, speed)
+            if self.t_rise == math.inf and self._peak_mps > 0.03 and speed < self.below_mps:
+                self.t_rise = t
+        return self._levels.high_ns_per_m if t >= self.t_rise and self.phase >= 2 else b
+
+
+def test_a_damping_rise_in_the_slow_final_approach_is_felt(monkeypatch):
+    # A slow movement tells the damping less, but what the subject feels must not freeze there: C3 adapts in the
+    # final approach, which for small targets runs at 1-1.5 cm/s, and b_high slows it to a few mm/s. (Before the
+    # felt damping was weighted rather than gated at 1.5 cm/s, it stayed at b_low, about 85 Ns/m, in these trials.)
+    felt: list[tuple[float, float]] = []
+    act = VirtualSubject.act
+
+    def recording_act(self, t, row, cues):
+        out = act(self, t, row, cues)
+        felt.append((t, self.damping_estimate_ns_per_m))
+        return out
+
+    monkeypatch.setattr(VirtualSubject, "act", recording_act)
+    specs = [s for s in load_experiment("A").trials(4) if s.iod == 5.0 and s.lp_cm == 12.0][::10][:5]
+    checked = 0
+    for spec in specs:
+        felt.clear()
+        policy = _HeavierOnceSlow()
+        r = run_trial(spec, SUBJECTS[spec.subject], policy)
+        assert r.status == "ok", r.error
+        t_c = r.summary["t_c"]
+        if not policy.t_rise < t_c - 0.8:  # the rise must leave the subject time to feel it
+            continue
+        checked += 1
+        at_contact = [b for t, b in felt if t < t_c][-1]
+        assert at_contact > 0.6 * 500.0, (spec.trial_id, policy.t_rise, t_c, at_contact)
+    assert checked >= 3

@@ -8,12 +8,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from phri_sim.admittance import cubic_blend
+from phri_sim.admittance import cubic_blend, zoh_coefficients
 from phri_sim.drilling import SpindleConfig
 from phri_sim.errors import ConfigError
 from phri_sim.experiments import CORNERS, LP_RANGE_CM, SQUARE_MAX_CM, corner_offset_m
 from phri_sim.safety import SafetyLimits, StopReason
 from phri_sim.scene import SPRING_STIFFNESS_N_PER_M, SceneConditions, build_model
+from phri_sim.sensing import SensorConfig
 from phri_sim.simulation import Simulation
 from phri_sim.testbed import SIGNAL_COLUMNS, Testbed, TestbedConfig
 
@@ -37,8 +38,23 @@ def test_constant_force_gives_first_order_speed(b, rng):
     expected = 10.0 / b * (1.0 - np.exp(-b * t / 50.0))
     late = t >= 0.5
     rel = np.abs(speed[late] - expected[late]) / expected[late]
-    assert rel.max() < 0.05, rel.max()
+    assert rel.max() < 0.01, rel.max()  # the arm tracks its admittance reference to 0.6 %
     assert testbed.stop_reason == StopReason.NONE
+
+
+@pytest.mark.parametrize("b", [100.0, 300.0, 500.0])
+def test_admittance_reference_is_the_exact_zoh_recursion(b, rng):
+    # v_ref[k] = a v_ref[k-1] + g F_int[k], with (a, g) of zoh_coefficients (checked against scipy): the kernel's own
+    # copy of the formula must be the same. In free space the tool sensor reads below its deadband, so F_int is the
+    # handle sensor's measured force.
+    testbed = Testbed(TestbedConfig(scene=FAR, initial_damping_ns_per_m=b), rng)
+    run(testbed, lambda t: [10.0, -4.0 * math.sin(3.0 * t), 6.0], 1.0)
+    rec = testbed.recording()
+    vref = rec[["vref_x", "vref_y", "vref_z"]].to_numpy()
+    fh = rec[["fh_x", "fh_y", "fh_z"]].to_numpy()
+    assert np.linalg.norm(rec[["fenv_x", "fenv_y", "fenv_z"]].to_numpy(), axis=1).max() < SensorConfig().deadband_n
+    a, g = zoh_coefficients(testbed.config.admittance_mass_kg, b, testbed.config.control_period_s)
+    np.testing.assert_allclose(vref[1:], a * vref[:-1] + g * fh[1:], rtol=1e-12, atol=1e-15)
 
 
 def test_spring_slope(rng):

@@ -11,6 +11,10 @@ detector's training windows, and more training windows for the motion estimator.
   windows as a multiple of the cross-validation's ``estimator_windows`` (the run's by default: 6 for a run made since
   that became the default, the detector's ``final_window_factor``, 2, for one made before). A's cross-validation shows
   its estimators under-trained on 5000 windows (the README).
+* ``--estimator-onset-jitter J``: ``CVConfig.estimator_onset_jitter_s``, the deployed estimator's training windows
+  filled from an onset shifted by up to J seconds either way (:mod:`phri_sim.learning.crossval`): online the window
+  starts where the voted detector first reports Driving, not at the protocol's onset (the README, "Why the estimate
+  runs ahead of lambda"). 0 (the default) for none.
 
 For an Experiment A run and those settings the script
 
@@ -28,6 +32,7 @@ For an Experiment A run and those settings the script
 
     python docs/analysis/deployed_models_study.py runs/A --out runs/A-force5 --force 5
     python docs/analysis/deployed_models_study.py runs/A --out runs/A-estimator2 --estimator-window-factor 2
+    python docs/analysis/deployed_models_study.py runs/A --out runs/A-onset-jitter --estimator-onset-jitter 0.2 --no-cv
 
 It prints, offline, the LSTM detector's median accuracy, weighted F1, concurrency and fluctuation per category in
 the run and in the study; online, for each experiment, the pooled accuracy and weighted F1 (per controller too), the
@@ -61,7 +66,13 @@ import pandas as pd
 from phri_sim.data import atomic_write_json, atomic_write_parquet, load_run, read_cv_results
 from phri_sim.errors import PhriSimError
 from phri_sim.learning.artifacts import weights_checksums
-from phri_sim.learning.crossval import CATEGORIES, CVConfig, cross_validate_detectors, fit_final_models
+from phri_sim.learning.crossval import (
+    CATEGORIES,
+    CVConfig,
+    cross_validate_detectors,
+    fit_final_models,
+    with_later_fields,
+)
 from phri_sim.learning.dataset import load_trial_arrays
 from phri_sim.metrics import SUBTASK_NAMES
 
@@ -80,6 +91,8 @@ class Changes:
     """``CVConfig.detector_force_augmentation`` (1: none)."""
     estimator_window_factor: float | None = None
     """``CVConfig.final_estimator_window_factor`` (None: the run's)."""
+    onset_jitter_s: float = 0.0
+    """``CVConfig.estimator_onset_jitter_s`` in [s] (0: none)."""
 
     @property
     def detector_changed(self) -> bool:
@@ -87,13 +100,15 @@ class Changes:
 
     @property
     def estimator_changed(self) -> bool:
-        return self.estimator_window_factor is not None
+        return self.estimator_window_factor is not None or self.onset_jitter_s != 0.0
 
     def label(self, cfg: CVConfig | None = None) -> str:
         parts = [f"detector with forces x [1, {self.force:g}]"] if self.detector_changed else []
-        if self.estimator_changed:
+        if self.estimator_window_factor is not None:
             windows = f" x {cfg.estimator_windows}" if cfg else " x the CV's"
             parts.append(f"estimator on {self.estimator_window_factor:g}{windows} windows")
+        if self.onset_jitter_s:
+            parts.append(f"estimator's onset shifted by up to {self.onset_jitter_s:g} s")
         return ", ".join(parts) or "the run's settings"
 
 
@@ -109,8 +124,12 @@ def study_config(run, changes: Changes) -> CVConfig:
     if kept.get("detector_force_augmentation", 1.0) != 1.0:
         raise PhriSimError(f"{run.path}: its detector was already trained with a force augmentation")
     changed = {"categories": tuple(kept.get("categories", CATEGORIES)), "detector_force_augmentation": changes.force}
-    if changes.estimator_changed:
+    if kept.get("estimator_onset_jitter_s", 0.0) != 0.0:
+        raise PhriSimError(f"{run.path}: its estimator was already trained with an onset jitter")
+    if changes.estimator_window_factor is not None:
         changed["final_estimator_window_factor"] = changes.estimator_window_factor
+    if changes.onset_jitter_s:
+        changed["estimator_onset_jitter_s"] = changes.onset_jitter_s
     try:
         return CVConfig(**kept | changed)
     except (TypeError, ValueError) as exc:  # ConfigError is a PhriSimError; a field of another version is not
@@ -184,7 +203,10 @@ def study_models(
             else:
                 path.unlink(missing_ok=True)
     elif record.is_file():
-        if _read_settings(record) != settings:
+        stored = _read_settings(record)
+        if isinstance(stored.get("config"), dict):  # a study recorded before a field was added: the field's value then
+            stored["config"] = with_later_fields(stored["config"])
+        if stored != settings:
             raise PhriSimError(f"{out} holds a study with other settings ({record}); --overwrite replaces it")
         if (models / "detector.json").is_file() and (models / "estimator.json").is_file():
             print(f"reusing {models} (--overwrite trains them again)")
@@ -373,6 +395,13 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="the deployed estimator's windows as a multiple of the CV's (default: the run's)",
     )
+    p.add_argument(
+        "--estimator-onset-jitter",
+        type=float,
+        default=0.0,
+        metavar="J",
+        help="the deployed estimator's onset shifted by up to J seconds in training (default 0: none)",
+    )
     p.add_argument("--categories", nargs="+", choices=CATEGORIES, default=list(CATEGORIES))
     p.add_argument("--no-cv", action="store_true", help="skip the detector's cross-validation")
     p.add_argument(
@@ -388,7 +417,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--workers must be at least 1")
     try:
         a = load_run(args.run)
-        changes = Changes(args.force, args.estimator_window_factor)
+        changes = Changes(args.force, args.estimator_window_factor, args.estimator_onset_jitter)
         cfg = study_config(a, changes)  # an A run that was cross-validated, before its baselines are looked for
         quick, seed = bool(a.summary.get("quick", False)), int(a.summary.get("seed", 0))  # a quick A: quick B and C
         given = {"B": args.baseline_b, "C": args.baseline_c}

@@ -44,7 +44,7 @@ import pandas as pd
 
 from phri_sim.data import atomic_write_json, atomic_write_parquet, load_run, read_cv_results
 from phri_sim.errors import PhriSimError
-from phri_sim.learning.crossval import CATEGORIES, CVConfig, cross_validate
+from phri_sim.learning.crossval import CATEGORIES, CVConfig, cross_validate, with_later_fields
 from phri_sim.learning.cv_report import scores_by_driving_duration
 from phri_sim.learning.dataset import load_trial_arrays
 
@@ -66,7 +66,11 @@ def study_config(
         raise PhriSimError(f"{run.path}: no cross-validation settings in summary.json (an Experiment A run?)")
     names = {f.name for f in dataclasses.fields(CVConfig)}
     kept = {k: v for k, v in stored.items() if k in names and k != "categories"}
-    if kept.get("estimator_amplitude_augmentation", 1.0) != 1.0 or kept.get("estimator_time_stretch", 1.0) != 1.0:
+    if (
+        kept.get("estimator_amplitude_augmentation", 1.0) != 1.0
+        or kept.get("estimator_time_stretch", 1.0) != 1.0
+        or kept.get("estimator_onset_jitter_s", 0.0) != 0.0
+    ):
         raise PhriSimError(f"{run.path}: its cross-validation already augments; compare against a run without")
     changed = {
         "categories": tuple(categories),
@@ -107,7 +111,10 @@ def study_results(
     }
     path, record = out / "cv_results.parquet", out / "study.json"
     if path.is_file() and record.is_file() and not overwrite:
-        if json.loads(record.read_text()) != settings:
+        stored = json.loads(record.read_text())
+        if isinstance(stored.get("config"), dict):  # recorded before a field was added: the field's value then
+            stored["config"] = with_later_fields(stored["config"])
+        if stored != settings:
             raise PhriSimError(f"{out} holds a study with other settings ({record}); --overwrite replaces it")
         study = read_cv_results(path)
         print(f"reusing {path} (--overwrite computes it again)")

@@ -1,10 +1,11 @@
 """Saving and loading the trained models, with the metadata that makes them safe to deploy.
 
 A model is two files in a models folder: ``<name>.pt`` (the network's weights, a plain ``state_dict`` loaded with
-``torch.load(weights_only=True)``, so loading never runs code from the file) and ``<name>.json`` (its
-metadata: task, classes, window and features, normalization, architecture, training record, package version and
-the SHA-256 of the weights). :func:`load_model` checks all of it against what the caller expects and raises
-:class:`~phri_sim.errors.ModelFileError` with the reason and the command that makes a fresh model.
+``torch.load(weights_only=True)``, so loading never runs code from the file) and ``<name>.json`` (its metadata: task,
+classes, window and features, the constants the features are computed with (control period, acceleration lag),
+normalization, architecture, training record, package version and the SHA-256 of the weights). :func:`load_model`
+checks all of it against what the caller expects and raises :class:`~phri_sim.errors.ModelFileError` with the reason
+and the command that makes a fresh model.
 """
 
 from __future__ import annotations
@@ -23,12 +24,16 @@ from torch import nn
 from phri_sim._version import __version__
 from phri_sim.data import atomic_write_bytes, atomic_write_json
 from phri_sim.errors import ConfigError, ModelFileError
-from phri_sim.learning.features import Normalizer, WindowSpec
+from phri_sim.learning.features import ACCEL_LAG_STEPS, SAMPLE_PERIOD_S, Normalizer, WindowSpec
 from phri_sim.learning.nets import ARCHITECTURES, build_network, parameter_shapes
 
 __all__ = ["LoadedModel", "load_model", "save_model", "weights_checksums"]
 
 _FORMAT = 1
+FEATURE_CONSTANTS = {"sample_period_s": SAMPLE_PERIOD_S, "acceleration_lag_steps": ACCEL_LAG_STEPS}
+"""How the per-step features are computed, beyond the window's names: a model trained on features computed otherwise
+would load and then read its input wrongly. A model that does not record them (made before they were recorded) was
+computed with these values, which have not changed since the first version."""
 _HINT = "train fresh models with: python -m phri_sim.run_experiment A (or --quick), then pass --models DIR/models"
 
 
@@ -73,6 +78,7 @@ def save_model(
         "target": target,
         "classes": classes,
         "window": window.as_dict(),
+        "feature_constants": FEATURE_CONSTANTS,
         "normalization": normalizer.as_dict(),
         "architecture": arch,
         "training": training or {},
@@ -132,6 +138,12 @@ def load_model(
     for key, value in expected.items():
         if meta.get(key) != value:
             raise ModelFileError(f"{meta_path}: {key} is {meta.get(key)!r}, expected {value!r}; {_HINT}")
+    constants = meta.get("feature_constants", FEATURE_CONSTANTS)
+    if constants != FEATURE_CONSTANTS:
+        raise ModelFileError(
+            f"{meta_path}: its features were computed with {_short(constants)}, this version computes them with "
+            f"{FEATURE_CONSTANTS}; {_HINT}"
+        )
     arch = meta.get("architecture")
     if not isinstance(arch, dict):
         raise ModelFileError(f"{meta_path}: architecture is {_short(arch)}, expected a JSON object; {_HINT}")
@@ -184,6 +196,9 @@ def load_model(
         stored_shapes = {k: tuple(getattr(v, "shape", ())) for k, v in state.items()} if isinstance(state, dict) else {}
         if stored_shapes != expected_shapes:
             raise ValueError("the weights' tensors do not have the shapes of the architecture in the metadata")
+        non_finite = sorted(k for k, v in state.items() if v.is_floating_point() and not bool(torch.isfinite(v).all()))
+        if non_finite:  # a diverged training's weights: every output NaN, and argmax reads "Idle" forever
+            raise ValueError(f"non-finite weights in {', '.join(non_finite[:3])}")
         network = build_network(arch)
         network.load_state_dict(state, strict=True)
     except (RuntimeError, KeyError, TypeError, ValueError, AttributeError, ConfigError) as exc:

@@ -6,7 +6,8 @@
   T_d is bounded below by the time elapsed plus 0.1 s, since Driving is known to be still going on (without that
   bound the fit mostly returns "the movement ends now").
 * :class:`DTWEstimator` (tau only): the template is the average of the training trials' Driving feature sequences
-  (||V||, ||A||, normalized), each resampled to 100 points; the Driving data so far (every 20th step) is matched to it
+  (||V||, ||A||, normalized), each resampled to 100 points; the Driving data so far (every 20th step, and the newest)
+  is matched to it
   with ``dtw-python``'s open-end alignment (asymmetric step pattern), and tau is where the match ends in the template.
 * :class:`GPREstimator`: scikit-learn's ``GaussianProcessRegressor`` with a Matern kernel (nu = 0.5, length scale
   1.0, bounds 1e-20 to 1e5), alpha = 0.5 and 20 optimizer restarts, on the flattened estimator window (125 x 2
@@ -106,7 +107,11 @@ class DTWEstimator:
         return self
 
     def estimate_trial(self, features: np.ndarray, start: int, ends: np.ndarray) -> np.ndarray:
-        """tau estimates at steps ``ends``, matching ``features[start:end+1]`` (normalized) to the template."""
+        """tau estimates at steps ``ends``, matching ``features[start:end+1]`` (normalized) to the template.
+
+        The query takes every ``every``-th step from ``start`` and ``end`` itself, so that it always holds the newest
+        sample (without it the newest could be up to ``every - 1`` steps old, and the last estimate of Driving would
+        not see its end)."""
         from dtw import dtw
 
         if self.template is None:
@@ -114,7 +119,10 @@ class DTWEstimator:
         out = np.zeros(len(ends))
         last = self.template_points - 1
         for k, end in enumerate(ends):
-            query = features[start : end + 1 : self.every]
+            idx = np.arange(start, end + 1, self.every)
+            if idx[-1] != end:  # always the newest sample, as the minimum-jerk fit
+                idx = np.append(idx, end)
+            query = features[idx]
             if len(query) < 2:
                 continue
             alignment = dtw(query, self.template, step_pattern="asymmetric", open_end=True, distance_only=False)

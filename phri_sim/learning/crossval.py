@@ -40,6 +40,17 @@ detector for pushes harder than any of A's Driving; ``docs/analysis/deployed_mod
 augmentation does online (the README gives the figures). Approximate: a subject pushing against a heavier robot
 also moves more slowly, which the augmentation does not show, and the sensors' noise is scaled with the forces. Its
 factors have a generator of their own, so the estimators and the evaluation are those of the run without it.
+
+Optionally too (``estimator_onset_jitter_s`` J > 0; off by default), each training window of the trained estimators
+is filled from an onset shifted by a time drawn uniformly in [-J, J] per window instead of from the protocol's t_d:
+online the window starts where the voted detector first reports Driving, which on new subjects is mostly a little
+early (the README, "Why the estimate runs ahead of lambda"), so the estimator sees some of the hold as movement, or,
+when late, misses the movement's first samples. An earlier onset lets the window take the hold's own samples; a later
+one fills the movement's first samples with zeros (never past the window's end: online the estimator does not run
+before the detected onset). The targets stay tau and lambda of the protocol's Driving. J is an a-priori width, the
+voting buffer's 0.2 s being the natural one, not fitted to any online run. Its shifts have a generator of their own,
+so the windows' ends, the detectors and the evaluation are those of the run without it. It cannot be combined with
+the time stretch (a slowed Driving has no hold of its own to read).
 """
 
 from __future__ import annotations
@@ -57,7 +68,14 @@ import torch
 from phri_sim.errors import ConfigError
 from phri_sim.learning.baselines import DTWEstimator, GPREstimator, MinimumJerkEstimator
 from phri_sim.learning.dataset import TrialArrays
-from phri_sim.learning.features import DETECTOR_WINDOW, ESTIMATOR_WINDOW, Normalizer, window_indices, windows
+from phri_sim.learning.features import (
+    DETECTOR_WINDOW,
+    ESTIMATOR_WINDOW,
+    SAMPLE_PERIOD_S,
+    Normalizer,
+    window_indices,
+    windows,
+)
 from phri_sim.learning.nets import architecture, build_network
 from phri_sim.learning.training import DETECTOR_TRAINING, ESTIMATOR_TRAINING, predict, train
 from phri_sim.metrics import SUBTASK_NAMES, progress_metrics, subtask_metrics
@@ -71,6 +89,7 @@ __all__ = [
     "fit_final_models",
     "folds",
     "stale_final_models",
+    "with_later_fields",
 ]
 
 CATEGORIES = ("subject", "lp", "corner", "iod")
@@ -81,6 +100,7 @@ _KIND = {"LSTM": "lstm", "CNN": "cnn", "MLP": "mlp"}
 AMPLITUDE_AUGMENTATION_MAX = 3.0
 TIME_STRETCH_MAX = 3.0
 FORCE_AUGMENTATION_MAX = 10.0
+ONSET_JITTER_MAX_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -103,6 +123,9 @@ class CVConfig:
     """Largest time-stretch factor s of the estimators' training windows (1: none); see the module docstring."""
     detector_force_augmentation: float = 1.0
     """Largest force factor f of the detectors' training windows (1: none); see the module docstring."""
+    estimator_onset_jitter_s: float = 0.0
+    """Largest shift J [s] of the onset the estimators' training windows are filled from (0: none); see the module
+    docstring."""
     final_estimator_window_factor: float | None = 6.0
     """The deployed estimator's training windows as a multiple of ``estimator_windows`` (None: ``final_window_factor``,
     as the detector's). The cross-validation does not use it. 6: the cross-validation's 5000 windows leave the
@@ -114,6 +137,7 @@ class CVConfig:
             ("estimator_amplitude_augmentation", 1.0, AMPLITUDE_AUGMENTATION_MAX, " (1: none)"),
             ("estimator_time_stretch", 1.0, TIME_STRETCH_MAX, " (1: none)"),
             ("detector_force_augmentation", 1.0, FORCE_AUGMENTATION_MAX, " (1: none)"),
+            ("estimator_onset_jitter_s", 0.0, ONSET_JITTER_MAX_S, " s (0: none)"),
             ("final_window_factor", 0.1, 20.0, ""),
             ("final_estimator_window_factor", 0.1, 20.0, ""),
         ):
@@ -122,6 +146,8 @@ class CVConfig:
                 continue
             if isinstance(v, bool) or not isinstance(v, int | float) or not (lowest <= v <= largest):
                 raise ConfigError(f"{name} must be a number in [{lowest:g}, {largest:g}]{meaning}, not {v!r}")
+        if self.estimator_onset_jitter_s > 0.0 and self.estimator_time_stretch > 1.0:
+            raise ConfigError("estimator_onset_jitter_s and estimator_time_stretch cannot be combined; set one of them")
         unknown = set(self.categories) - set(CATEGORIES)
         if unknown:
             raise ConfigError(f"unknown CV categories {sorted(unknown)}; expected some of {CATEGORIES}")
@@ -158,6 +184,7 @@ class CVConfig:
             {
                 "amplitude_augmentation": self.estimator_amplitude_augmentation,
                 "time_stretch": self.estimator_time_stretch,
+                "onset_jitter_s": self.estimator_onset_jitter_s,
             }
             if which == "estimator"
             else {"force_augmentation": self.detector_force_augmentation}
@@ -198,6 +225,8 @@ def _training_sets(
     stretch_rng: np.random.Generator | None = None,
     force: float = 1.0,
     force_rng: np.random.Generator | None = None,
+    onset_jitter_s: float = 0.0,
+    onset_rng: np.random.Generator | None = None,
 ) -> dict:
     trials = [_TRIALS[i] for i in train_idx]
     det_norm = Normalizer.fit(np.vstack([t.detector[::10] for t in trials]))
@@ -214,8 +243,12 @@ def _training_sets(
         yd.append(t.phase[ends])
         gd.append(np.full(per_det, g))
         ends = rng.integers(t.start, t.stop, per_est)
-        if stretch > 1.0 or amplitude > 1.0:
-            xe.append(_augmented_estimator_windows(t, ends, est_norm, amplitude, amplitude_rng, stretch, stretch_rng))
+        if stretch > 1.0 or amplitude > 1.0 or onset_jitter_s > 0.0:
+            xe.append(
+                _augmented_estimator_windows(
+                    t, ends, est_norm, amplitude, amplitude_rng, stretch, stretch_rng, onset_jitter_s, onset_rng
+                )
+            )
         else:
             xe.append(windows(est_norm(t.estimator), ends, ESTIMATOR_WINDOW, t.start))
         ye_tau.append(t.tau[ends])
@@ -257,13 +290,21 @@ def _augmented_estimator_windows(
     amplitude_rng: np.random.Generator | None,
     stretch: float = 1.0,
     stretch_rng: np.random.Generator | None = None,
+    onset_jitter_s: float = 0.0,
+    onset_rng: np.random.Generator | None = None,
 ) -> np.ndarray:
     """Estimator windows ending at ``ends``: read off the trial's Driving slowed down by a factor log-uniform in
-    [1, ``stretch``] per window if ``stretch`` > 1 (:func:`_slowed_raw_windows`), then scaled by a factor log-uniform
-    in [1/amplitude, amplitude] per window if ``amplitude`` > 1, before normalization; samples before the onset of
-    Driving keep the padding value 0 (see :mod:`.features`)."""
+    [1, ``stretch``] per window if ``stretch`` > 1 (:func:`_slowed_raw_windows`), or filled from an onset shifted by
+    up to ``onset_jitter_s`` either way if that is > 0 (:func:`_jittered_onsets`), then scaled by a factor log-uniform
+    in [1/amplitude, amplitude] per window if ``amplitude`` > 1, before normalization; samples before the (shifted)
+    onset of Driving keep the padding value 0 (see :mod:`.features`)."""
     if stretch > 1.0:
         raw, before = _slowed_raw_windows(t, ends, stretch, stretch_rng)
+    elif onset_jitter_s > 0.0:
+        onsets = _jittered_onsets(t, ends, onset_jitter_s, onset_rng)
+        idx = window_indices(ends, ESTIMATOR_WINDOW)
+        raw = t.estimator[np.maximum(idx, onsets[:, None])]
+        before = idx < onsets[:, None]
     else:
         raw = windows(t.estimator, ends, ESTIMATOR_WINDOW, t.start)
         before = window_indices(ends, ESTIMATOR_WINDOW) < t.start
@@ -273,6 +314,13 @@ def _augmented_estimator_windows(
     out = norm(raw)
     out[before] = 0.0
     return out
+
+
+def _jittered_onsets(t: TrialArrays, ends: np.ndarray, jitter_s: float, rng: np.random.Generator) -> np.ndarray:
+    """Per window ending at ``ends``: the step its fill starts from, the onset of Driving shifted by a time uniform in
+    [-``jitter_s``, ``jitter_s``], kept within the trial and at or before the window's end."""
+    shift = np.rint(rng.uniform(-jitter_s, jitter_s, len(ends)) / SAMPLE_PERIOD_S).astype(np.int64)
+    return np.clip(t.start + shift, 0, np.asarray(ends, dtype=np.int64))
 
 
 def _slowed_raw_windows(
@@ -334,6 +382,8 @@ def _fold_training_sets(category: str, value, test_idx: np.ndarray, cfg: CVConfi
         np.random.default_rng(_seed(cfg.seed, category, value, "stretch")),
         cfg.detector_force_augmentation,
         np.random.default_rng(_seed(cfg.seed, category, value, "force")),
+        cfg.estimator_onset_jitter_s,
+        np.random.default_rng(_seed(cfg.seed, category, value, "onset")),
     )
     return fold_seed, data
 
@@ -555,9 +605,25 @@ def fit_final_models(
     _TRIALS = trials
     jobs = [("detector", cfg, str(folder), run_info or {}), ("estimator", cfg, str(folder), run_info or {})]
     share = functools.partial(_share_trials, trials)
-    results = dict(r for _, r in imap_unordered(_final_job, jobs, workers=workers, progress=False, initializer=share))
+    done = dict(r for _, r in imap_unordered(_final_job, jobs, workers=workers, progress=False, initializer=share))
     _TRIALS = []
-    return results
+    return {which: done[which] for which in ("detector", "estimator")}  # not in the order the jobs finished
+
+
+FIELDS_SINCE = {"estimator_onset_jitter_s": 0.0}
+"""``CVConfig`` fields added after runs and studies were recorded, with the value every earlier one had: a stored
+configuration without them is read with these (:func:`with_later_fields`)."""
+
+
+def with_later_fields(config: dict) -> dict:
+    """A stored ``CVConfig`` as a dict (``dataclasses.asdict``), with the fields added since filled in as
+    :data:`FIELDS_SINCE` says: so that a record made before a field existed compares equal to today's."""
+    return {**FIELDS_SINCE, **config}
+
+
+_RECORDED_SINCE = {"onset_jitter_s": 0.0}
+"""Settings the deployed models record only since a later version, with the value every earlier model was trained
+with: such a model is not stale for a configuration that asks for that value."""
 
 
 def stale_final_models(metas: dict[str, dict], cfg: CVConfig) -> str | None:
@@ -566,6 +632,8 @@ def stale_final_models(metas: dict[str, dict], cfg: CVConfig) -> str | None:
     for which, meta in metas.items():
         recorded = (meta.get("training") or {}).get("config") or {}
         for key, asked in cfg.final_training_settings(which).items():
+            if key not in recorded and key in _RECORDED_SINCE and asked == _RECORDED_SINCE[key]:
+                continue  # a model made before the setting existed was trained without it
             if key not in recorded:
                 return f"the {which} records no {key} (an older version's model)"
             if recorded[key] != asked:
@@ -591,6 +659,8 @@ def _final_job(job) -> tuple[str, dict]:
         np.random.default_rng(_seed(seed, "stretch")),
         cfg.detector_force_augmentation,
         np.random.default_rng(_seed(seed, "force")),
+        cfg.estimator_onset_jitter_s,
+        np.random.default_rng(_seed(seed, "onset")),
     )
     info = {"trials": len(_TRIALS), "run": run_info}
     # The deployed pair: the LSTM subtask detector and the CNN trajectory-progress estimator.

@@ -147,6 +147,8 @@ class Normalizer:
         samples = np.asarray(samples, dtype=np.float64)
         if samples.ndim != 2 or len(samples) < 2:
             raise ConfigError("need at least two samples to fit a normalizer")
+        if not np.isfinite(samples).all():
+            raise ConfigError(f"cannot fit a normalizer on non-finite samples ({int((~np.isfinite(samples)).sum())})")
         std = samples.std(axis=0)
         std[std < 1e-9] = 1.0
         return cls(tuple(float(v) for v in samples.mean(axis=0)), tuple(float(v) for v in std))

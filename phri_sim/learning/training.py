@@ -3,10 +3,11 @@
 Minibatches of 128 (detector) and 64 (estimator), Adam from a learning rate of 1e-4 decaying by 0.95 per epoch,
 40 epochs, 5 % of the training set held out for validation with a patience of 10 epochs (the best epoch's weights are
 kept), and L1 and L2 penalties of 1e-4 on the estimator's weights. The validation split is by trial, so overlapping
-windows of one trial never sit on both sides. Seeded: the same data and seed give the same weights on the CPU (shown
-by this project's tests and runs); on a GPU, cuDNN's LSTM and convolution kernels are not bit-reproducible, so
-weights trained there differ from run to run in their last digits. Uses a GPU when one is present, the CPU
-otherwise.
+windows of one trial never sit on both sides. Seeded: the same data and seed give the same weights on the CPU at a
+fixed number of torch threads (shown by this project's tests and runs, whose training jobs each use one thread;
+another thread count changes the last digits); on a GPU, cuDNN's LSTM and convolution kernels are not
+bit-reproducible, so weights trained there differ from run to run in their last digits. Uses a GPU when one is
+present, the CPU otherwise. A training whose loss turns non-finite is an error, not a model.
 """
 
 from __future__ import annotations
@@ -163,6 +164,12 @@ def train(
             val /= max(len(xv), 1)
         history.train_loss.append(total / max(count, 1))
         history.val_loss.append(val)
+        if not (np.isfinite(history.train_loss[-1]) and np.isfinite(val)):
+            # A diverged or NaN-fed training: its weights would be saved and deployed without a word otherwise.
+            raise ConfigError(
+                f"training diverged at epoch {epoch + 1}: training loss {history.train_loss[-1]:g}, validation loss "
+                f"{val:g} (non-finite inputs or targets?)"
+            )
         if val < best_val:
             best_val, stale, history.best_epoch = val, 0, epoch
             best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}

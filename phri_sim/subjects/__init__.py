@@ -205,8 +205,8 @@ _RANGES: dict[str, tuple[float, float]] = {
     "profile_decay_per_bit": (0.0, 3.0),
     "profile_decay_per_m": (0.0, 60.0),
     "profile_sd": (0.0, 1.0),
-    "primary_fraction": (0.5, 1.0),
-    "primary_time_fraction": (0.3, 1.0),
+    "primary_fraction": (0.6, 1.0),  # the ranges the per-movement draws are clipped to (human.py)
+    "primary_time_fraction": (0.4, 0.95),
     "endpoint_error": (0.0, 0.2),
     "curvature": (0.0, 0.3),
     "curvature_angle_rad": (-2 * math.pi, 2 * math.pi),
