@@ -300,14 +300,10 @@ def _augmented_estimator_windows(
     onset of Driving keep the padding value 0 (see :mod:`.features`)."""
     if stretch > 1.0:
         raw, before = _slowed_raw_windows(t, ends, stretch, stretch_rng)
-    elif onset_jitter_s > 0.0:
-        onsets = _jittered_onsets(t, ends, onset_jitter_s, onset_rng)
-        idx = window_indices(ends, ESTIMATOR_WINDOW)
-        raw = t.estimator[np.maximum(idx, onsets[:, None])]
-        before = idx < onsets[:, None]
     else:
-        raw = windows(t.estimator, ends, ESTIMATOR_WINDOW, t.start)
-        before = window_indices(ends, ESTIMATOR_WINDOW) < t.start
+        onsets = _jittered_onsets(t, ends, onset_jitter_s, onset_rng) if onset_jitter_s > 0.0 else t.start
+        raw = windows(t.estimator, ends, ESTIMATOR_WINDOW, onsets)
+        before = window_indices(ends, ESTIMATOR_WINDOW) < np.reshape(onsets, (-1, 1))
     if amplitude > 1.0:
         factor = np.exp(amplitude_rng.uniform(-math.log(amplitude), math.log(amplitude), len(ends))).astype(np.float32)
         raw = raw * factor[:, None, None]

@@ -118,14 +118,16 @@ def window_indices(ends: np.ndarray, spec: WindowSpec) -> np.ndarray:
     return np.asarray(ends, dtype=np.int64)[:, None] + offsets[None, :]
 
 
-def windows(features: np.ndarray, ends: np.ndarray, spec: WindowSpec, start: int = 0) -> np.ndarray:
+def windows(features: np.ndarray, ends: np.ndarray, spec: WindowSpec, start: int | np.ndarray = 0) -> np.ndarray:
     """Windows (m, steps, F) of per-step ``features`` ending at the steps ``ends``.
 
-    Samples before ``start`` (the trial's first step, or the onset of Driving) are filled according to
-    ``spec.padding``: the first sample (``edge``) or 0 (``zero``; pass normalized features, see the module docstring).
+    Samples before ``start`` (the trial's first step, or the onset of Driving; one for all windows, or one per window)
+    are filled according to ``spec.padding``: the first sample (``edge``) or 0 (``zero``; pass normalized features,
+    see the module docstring).
     """
     idx = window_indices(ends, spec)
-    if np.any(idx[:, -1] >= len(features)) or np.any(idx[:, -1] < start):
+    start = np.asarray(start, dtype=np.int64).reshape(-1, 1)  # (1, 1) for all windows, or (m, 1)
+    if np.any(idx[:, -1] >= len(features)) or np.any(idx[:, -1:] < start):
         raise ConfigError("window ends must lie between the start and the end of the data")
     before = idx < start
     out = features[np.maximum(idx, start)]
