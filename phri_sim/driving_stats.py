@@ -13,6 +13,8 @@ import numpy as np
 import pandas as pd
 
 __all__ = [
+    "MANY_PLOTS",
+    "MANY_PLOTS_COLOURS",
     "MANY_PLOTS_PEAK_SHIFT",
     "PROFILE_POINTS",
     "TARGETS",
@@ -20,8 +22,10 @@ __all__ = [
     "calibration_table",
     "driving_trial_stats",
     "format_calibration",
+    "many_plots_table",
     "mean_profiles",
     "qualitative_findings",
+    "subject_comparison",
 ]
 
 PROFILE_POINTS = 101
@@ -68,13 +72,112 @@ TARGETS: tuple[Target, ...] = (
     Target("avg_speed_large", "average speed per subject and L_p, large [cm/s]", 3.4, 6.9, "Many_Plots: 3.4-6.9"),
     Target("peak_time", "time of peak speed per subject and L_p [% Driving]", 10.0, 40.0, "Many_Plots: 10-40 %"),
     Target("path_ratio", "median path length / straight distance", 1.02, 2.0, "the paper: seldom straight"),
+    # "subjects differ a lot (one takes ~8 s on small targets, another ~4 s)"; per subject, the mean over its L_p
+    Target(
+        "subject_duration_small_fastest",
+        "the fastest subject's mean Driving duration, small [s]",
+        3.5,
+        4.5,
+        "Many_Plots: ~4 s",
+    ),
+    Target(
+        "subject_duration_small_slowest",
+        "the slowest subject's mean Driving duration, small [s]",
+        7.0,
+        9.0,
+        "Many_Plots: ~8 s",
+    ),
 )
 
 
-MANY_PLOTS_PEAK_SHIFT = "later in 8 of 10 cells, by about -6 to +10 points, means about +2 (large) and +5 (small)"
-"""The paper's subjects' per-subject time of peak speed at L_p 24 against 12 cm, read off ``Many_Plots.png``
-(``shared/reference``; bottom row, by eye to about a point): small targets +5, 0, +4, +8, +8; large +2, -6.5, +2, +4,
-+10 (red, cyan, magenta, blue, green)."""
+MANY_PLOTS_COLOURS: dict[str, str] = {"S1": "red", "S2": "cyan", "S3": "magenta", "S4": "green", "S5": "blue"}
+"""The paper's subject each of Experiment A's virtual subjects plays: its colour in ``Many_Plots.png``."""
+
+MANY_PLOTS_L_P_CM = (12.0, 16.0, 20.0, 24.0)
+
+MANY_PLOTS: dict[tuple[str, float], tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]] = {
+    ("red", 5.0): ((3.85, 3.69, 4.06, 4.43), (4.29, 5.31, 5.63, 6.08), (25.1, 31.7, 30.1, 30.0)),
+    ("cyan", 5.0): ((4.12, 4.21, 4.24, 4.91), (3.95, 4.60, 5.35, 5.39), (27.7, 27.5, 28.9, 27.7)),
+    ("magenta", 5.0): ((5.82, 5.89, 5.53, 5.73), (2.95, 3.44, 4.32, 4.75), (17.1, 18.8, 20.5, 21.1)),
+    ("green", 5.0): ((7.74, 6.73, 7.14, 7.50), (2.18, 2.91, 3.25, 3.63), (12.2, 15.7, 18.3, 20.3)),
+    ("blue", 5.0): ((8.59, 7.72, 7.87, 8.18), (1.99, 2.68, 2.99, 3.36), (11.4, 18.0, 19.5, 19.6)),
+    ("red", 3.0): ((2.91, 3.19, 3.44, 3.87), (5.50, 6.13, 6.70, 6.87), (35.8, 37.7, 40.7, 38.1)),
+    ("cyan", 3.0): ((3.17, 3.54, 4.30, 4.66), (5.07, 5.41, 5.43, 5.50), (33.5, 33.9, 31.9, 27.8)),
+    ("magenta", 3.0): ((3.72, 3.77, 4.11, 4.87), (4.43, 5.19, 5.69, 5.58), (25.2, 30.6, 30.9, 26.9)),
+    ("green", 3.0): ((4.81, 4.84, 4.80, 5.53), (3.39, 4.10, 4.59, 4.91), (21.6, 24.6, 28.0, 31.7)),
+    ("blue", 3.0): ((4.25, 4.61, 4.97, 5.33), (3.90, 4.33, 4.75, 5.15), (26.8, 26.8, 30.0, 30.4)),
+}
+"""The paper's subjects' means per colour and IoD at L_p 12, 16, 20 and 24 cm, read off ``Many_Plots.png``
+(``shared/reference``): Driving duration [s], average speed [cm/s] and time of the peak speed [% of Driving].
+Digitized from the markers' pixels against the grid lines (``docs/analysis/digitize_many_plots.py``, which
+reproduces these within 0.01 s, 0.01 cm/s and 0.1 %; ``tests/test_analysis.py`` checks it), about 0.02 s,
+0.02 cm/s and 0.2 % from the plotted values; cyan's large-target speed at 24 cm lies under another line's marker
+and was read by eye."""
+
+
+def _peak_shift_summary() -> str:
+    shifts = {
+        iod: [peaks[-1] - peaks[0] for (_, size), (_, _, peaks) in MANY_PLOTS.items() if size == iod]
+        for iod in (3.0, 5.0)
+    }
+    every = shifts[3.0] + shifts[5.0]
+    return (
+        f"later in {sum(v > 0 for v in every)} of {len(every)} cells, by {min(every):+.1f} to {max(every):+.1f} "
+        f"points, means {np.mean(shifts[3.0]):+.1f} (large) and {np.mean(shifts[5.0]):+.1f} (small)"
+    )
+
+
+MANY_PLOTS_PEAK_SHIFT = _peak_shift_summary()
+"""The paper's subjects' per-subject time of peak speed at L_p 24 against 12 cm (:data:`MANY_PLOTS`): small targets
++4.9, 0.0, +4.0, +8.1, +8.2 and large +2.3, -5.7, +1.7, +10.1, +3.6 points (red, cyan, magenta, green, blue)."""
+
+
+_SPREAD_KEYS = ("subject_duration_small_fastest", "subject_duration_small_slowest")
+
+
+def many_plots_table() -> pd.DataFrame:
+    """:data:`MANY_PLOTS` as one row per colour, IoD and L_p, with the virtual subject that plays the colour."""
+    subject_of = {colour: subject for subject, colour in MANY_PLOTS_COLOURS.items()}
+    rows = []
+    for (colour, iod), (durations, speeds, peaks) in MANY_PLOTS.items():
+        for k, lp in enumerate(MANY_PLOTS_L_P_CM):
+            rows.append(
+                {
+                    "subject": subject_of[colour],
+                    "colour": colour,
+                    "iod": iod,
+                    "lp_cm": lp,
+                    "duration_s": durations[k],
+                    "avg_speed_cms": speeds[k],
+                    "peak_time_pct": peaks[k],
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def subject_comparison(per: pd.DataFrame) -> pd.DataFrame:
+    """Each A subject's cells beside the paper's subject it plays (:data:`MANY_PLOTS_COLOURS`).
+
+    Args:
+        per: The per-subject table of :func:`calibration_table` (one row per subject, IoD and L_p).
+
+    Returns:
+        One row per subject and IoD found in both: the means over its L_p of the duration [s], average speed
+        [cm/s] and peak time [%], measured and the paper's (``paper_`` columns), and the root-mean-square of
+        the differences over those L_p (``rms_`` columns). Empty when no subject or IoD is in the figure.
+    """
+    paper = many_plots_table()
+    both = per.merge(paper, on=["subject", "iod", "lp_cm"], suffixes=("", "_paper"))
+    rows = []
+    for (subject, iod), cells in both.groupby(["subject", "iod"]):
+        row = {"subject": subject, "colour": MANY_PLOTS_COLOURS[subject], "iod": iod, "cells": len(cells)}
+        for column in ("duration_s", "avg_speed_cms", "peak_time_pct"):
+            diff = cells[column] - cells[f"{column}_paper"]
+            row[column] = float(cells[column].mean())
+            row[f"paper_{column}"] = float(cells[f"{column}_paper"].mean())
+            row[f"rms_{column}"] = float(np.sqrt(np.mean(diff**2)))
+        rows.append(row)
+    return pd.DataFrame(rows)
 
 
 def driving_trial_stats(signals: pd.DataFrame, t_d: float, t_c: float) -> tuple[dict, np.ndarray]:
@@ -132,7 +235,9 @@ def calibration_table(stats: pd.DataFrame, profiles: np.ndarray) -> tuple[pd.Dat
 
     Returns:
         ``(targets, per_subject)``: targets has columns key, description, target, measured, ok; per_subject has the
-        mean duration, average speed and peak time per subject, IoD and L_p.
+        mean duration, average speed and peak time per subject, IoD and L_p. The spread between subjects (the
+        fastest and slowest subject's mean duration on small targets) needs two subjects and two IoDs; without them
+        its rows read ``n/a`` with ``ok`` None.
     """
     stats = stats.reset_index(drop=True)
     small, large = stats.iod.max(), stats.iod.min()
@@ -169,17 +274,24 @@ def calibration_table(stats: pd.DataFrame, profiles: np.ndarray) -> tuple[pd.Dat
         "contact_speed_large": 100 * stats[stats.iod == large].contact_speed_mps.mean(),
         "path_ratio": stats.path_ratio.median(),
     }
+    # each subject's mean over its small-target cells (the figure's dashed lines averaged over L_p); a spread between
+    # subjects needs two of them, and "small" needs two target sizes
+    per_subject_small = per[per.iod == small].groupby("subject").duration_s.mean()
+    spread = stats.iod.nunique() >= 2 and len(per_subject_small) >= 2
+    measured["subject_duration_small_fastest"] = float(per_subject_small.min()) if spread else np.nan
+    measured["subject_duration_small_slowest"] = float(per_subject_small.max()) if spread else np.nan
     rows = []
     for target in TARGETS:
         if target.key in measured:
             value = measured[target.key]
+            measurable = bool(np.isfinite(value)) or target.key not in _SPREAD_KEYS
             rows.append(
                 {
                     "key": target.key,
                     "description": target.description,
                     "target": f"{target.lo:g}-{target.hi:g}",
-                    "measured": f"{value:.2f}",
-                    "ok": target.check(value),
+                    "measured": f"{value:.2f}" if measurable else "n/a",
+                    "ok": target.check(value) if measurable else None,  # None: not measurable on these trials
                     "source": target.source,
                 }
             )
@@ -270,10 +382,27 @@ def format_calibration(targets: pd.DataFrame, per: pd.DataFrame) -> str:
     out = ["Driving statistics beside the calibration targets (shared/reference/calibration.md)", ""]
     width = max(len(d) for d in targets.description)
     for row in targets.itertuples():
-        flag = "ok " if row.ok else "OUT"
+        flag = "n/a" if row.ok is None else "ok " if row.ok else "OUT"
         out.append(f"  [{flag}] {row.description:<{width}}  target {row.target:>9}  measured {row.measured:>11}")
     findings = qualitative_findings(per)
     out += ["", *("  " + line for line in findings)] if findings else []
+    comparison = subject_comparison(per)
+    if len(comparison):
+        out += [
+            "",
+            "Per subject beside the paper's subject it plays (Many_Plots.png; means over L_p, RMS of the cells):",
+        ]
+        for row in comparison.itertuples():
+            out.append(
+                f"  {row.subject} ({row.colour:>7}) IoD {row.iod:g}:  duration {row.duration_s:5.2f} s (paper "
+                f"{row.paper_duration_s:5.2f}, rms {row.rms_duration_s:4.2f})  speed {row.avg_speed_cms:4.2f} cm/s "
+                f"({row.paper_avg_speed_cms:4.2f}, {row.rms_avg_speed_cms:4.2f})  peak {row.peak_time_pct:4.1f} % "
+                f"({row.paper_peak_time_pct:4.1f}, {row.rms_peak_time_pct:4.1f})"
+            )
+        weights = comparison.cells / comparison.cells.sum()  # every cell counts once, whatever its group's size
+        for column, unit in (("duration_s", "s"), ("avg_speed_cms", "cm/s"), ("peak_time_pct", "%")):
+            rms = float(np.sqrt(np.sum(weights * comparison[f"rms_{column}"] ** 2)))
+            out.append(f"  rms over all {comparison.cells.sum()} cells, {column}: {rms:.2f} {unit}")
     out += ["", "Per subject (means over trials):"]
     table = per.pivot_table(
         index=["subject", "lp_cm"], columns="iod", values=["duration_s", "avg_speed_cms", "peak_time_pct"]

@@ -50,7 +50,7 @@ from matplotlib.patches import Rectangle
 from numpy.typing import ArrayLike
 
 from phri_sim.data import Run
-from phri_sim.driving_stats import TARGETS
+from phri_sim.driving_stats import TARGETS, many_plots_table
 from phri_sim.errors import ConfigError, DatasetError
 from phri_sim.learning.cv_report import scores_by_driving_duration
 from phri_sim.metrics import SUBTASK_NAMES, oscillation_spectrogram, r2, rmse, weighted_f1_from_confusion
@@ -384,13 +384,15 @@ def _subject_colors(subjects: Sequence[str]) -> dict[str, str]:
     return {s: _CYCLE[k % len(_CYCLE)] for k, s in enumerate(sorted(subjects))}
 
 
-def plot_driving_stats(trials: pd.DataFrame, show_targets: bool = True) -> Figure:
+def plot_driving_stats(trials: pd.DataFrame, show_targets: bool = True, show_paper: bool = True) -> Figure:
     """Driving statistics per subject and L_p, as the paper's Fig. drivingstats (``Many_Plots.png``).
 
     Rows: Driving duration [s], average speed [cm/s], normalized time of the peak speed [% of Driving]; columns:
     small targets (highest IoD) and large targets (lowest IoD). One line per subject (mean over trials), shaded
     ± 1 SD (population SD over the subject's trials at that L_p; zero with one trial). With ``show_targets`` the
-    calibration target ranges (:data:`phri_sim.driving_stats.TARGETS`) are shaded in grey behind the lines.
+    calibration target ranges (:data:`phri_sim.driving_stats.TARGETS`) are shaded in grey behind the lines; with
+    ``show_paper`` the means of the paper's subject each of S1-S5 plays (:data:`phri_sim.driving_stats.MANY_PLOTS`)
+    as dotted lines with crosses in the subject's colour.
     """
     ok = trials[(trials.status == "ok") & np.isfinite(trials.driving_s)] if len(trials) else trials
     stats = pd.DataFrame(
@@ -411,6 +413,8 @@ def plot_driving_stats(trials: pd.DataFrame, show_targets: bool = True) -> Figur
     )
     fig, axes = plt.subplots(3, len(sizes), figsize=(4.6 * len(sizes), 10), squeeze=False, layout="constrained")
     colors = _subject_colors(stats.subject.unique())
+    paper = many_plots_table()
+    paper_column = {"duration": "duration_s", "speed": "avg_speed_cms", "peak": "peak_time_pct"}
     for col, (iod, label) in enumerate(sizes):
         block = stats[stats.iod == iod]
         small = col == 0 and len(sizes) > 1
@@ -429,6 +433,10 @@ def plot_driving_stats(trials: pd.DataFrame, show_targets: bool = True) -> Figur
                 x = agg.index.to_numpy(float)
                 ax.plot(x, agg["mean"], "--" if small else "-", marker="o", ms=4, color=colors[subject], label=subject)
                 ax.fill_between(x, agg["mean"] - agg["sd"], agg["mean"] + agg["sd"], color=colors[subject], alpha=0.15)
+                ref = paper[(paper.subject == subject) & (paper.iod == iod)].sort_values("lp_cm") if show_paper else ()
+                if len(ref):
+                    ax.plot(ref.lp_cm, ref[paper_column[column]], ":", marker="x", ms=5, lw=1, color=colors[subject])
+                    ax.plot([], [], ":", marker="x", color="0.3", label="the paper's subject (Many_Plots.png)")
             ax.set_ylabel(ylabel)
             ax.grid(True, alpha=0.3)
             if len(block):
@@ -444,6 +452,9 @@ def plot_driving_stats(trials: pd.DataFrame, show_targets: bool = True) -> Figur
     handles, labels = axes[0, 0].get_legend_handles_labels()
     if handles:
         unique = dict(zip(labels, handles, strict=True))
+        paper_label = "the paper's subject (Many_Plots.png)"
+        if paper_label in unique:  # after the subjects
+            unique[paper_label] = unique.pop(paper_label)
         fig.legend(unique.values(), unique.keys(), loc="outside lower center", ncol=min(len(unique), 7))
     fig.suptitle("Driving statistics per subject (mean ± SD over trials)")
     return fig

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from phri_sim.data import atomic_write_bytes, atomic_write_json, read_json
-from phri_sim.driving_stats import PROFILE_POINTS, calibration_table, qualitative_findings
+from phri_sim.driving_stats import PROFILE_POINTS, calibration_table, qualitative_findings, subject_comparison
 from phri_sim.errors import DatasetError
 from phri_sim.metrics import SUBTASK_NAMES
 
@@ -165,7 +165,12 @@ def _collection_md(c: dict) -> list[str]:
     if "driving_calibration" in c:
         out += ["", "### Driving beside the calibration targets (shared/reference/calibration.md)", ""]
         rows = [
-            [r["description"], r["target"], r["measured"], "ok" if r["ok"] else "**outside**"]
+            [
+                r["description"],
+                r["target"],
+                r["measured"],
+                "n/a" if r["ok"] is None else "ok" if r["ok"] else "**outside**",
+            ]
             for r in c["driving_calibration"]
         ]
         out += _table(["statistic", "target", "measured", ""], rows)
@@ -181,6 +186,30 @@ def _collection_md(c: dict) -> list[str]:
             if findings:
                 out += ["", "The paper's findings on its subjects' Driving (section V.D), checked on this table:", ""]
                 out += [f"- {line}" for line in findings]
+            comparison = subject_comparison(per)
+            if len(comparison):
+                out += [
+                    "",
+                    "Per subject beside the paper's subject it plays (`Many_Plots.png`, "
+                    "`phri_sim.driving_stats.MANY_PLOTS`): means over L_p, paper's in brackets; RMS of the differences "
+                    "over the L_p cells:",
+                    "",
+                ]
+                rows = [
+                    [
+                        f"{r.subject} ({r.colour})",
+                        f"{r.iod:g}",
+                        f"{r.duration_s:.2f} ({r.paper_duration_s:.2f})",
+                        f"{r.rms_duration_s:.2f}",
+                        f"{r.avg_speed_cms:.2f} ({r.paper_avg_speed_cms:.2f})",
+                        f"{r.rms_avg_speed_cms:.2f}",
+                        f"{r.peak_time_pct:.1f} ({r.paper_peak_time_pct:.1f})",
+                        f"{r.rms_peak_time_pct:.1f}",
+                    ]
+                    for r in comparison.itertuples()
+                ]
+                header = ["subject", "IoD", "Driving [s]", "RMS", "avg speed [cm/s]", "RMS", "peak at [%]", "RMS"]
+                out += _table(header, rows)
     tm = c.get("task_metrics", {})
     if tm:
         out += ["", "### Task metrics (median over completed trials)", ""]

@@ -326,3 +326,35 @@ def test_deployed_models_study_trains_the_estimator_on_more_windows(quick_runs, 
     trained = json.loads((out / "models" / "estimator.json").read_text())["training"]["windows"]
     assert 3 * cv_windows <= trained < 3 * cv_windows + 100  # rounded up per trial
     assert not (out / "cv_detector.parquet").exists()
+
+
+MANY_PLOTS_FIGURE = ROOT.parent / "shared" / "reference" / "Many_Plots.png"
+
+
+@pytest.mark.skipif(
+    not MANY_PLOTS_FIGURE.exists(), reason="needs ../shared/reference/Many_Plots.png beside the checkout"
+)
+def test_the_many_plots_table_is_what_the_figure_shows():
+    from phri_sim.driving_stats import MANY_PLOTS
+
+    read = _script("digitize_many_plots").digitize(MANY_PLOTS_FIGURE)
+    index = {"duration_s": 0, "avg_speed_cms": 1, "peak_time_pct": 2}
+    tolerance = {"duration_s": 0.015, "avg_speed_cms": 0.015, "peak_time_pct": 0.1}
+    hidden = []
+    for (quantity, colour, iod), values in read.items():
+        table = MANY_PLOTS[(colour, iod)][index[quantity]]
+        for lp, value, expected in zip((12, 16, 20, 24), values, table, strict=True):
+            if value is None:
+                hidden.append((quantity, colour, iod, lp))
+            else:
+                assert value == pytest.approx(expected, abs=tolerance[quantity]), (quantity, colour, iod, lp)
+    assert len(read) == 3 * 5 * 2
+    assert hidden == [("avg_speed_cms", "cyan", 3.0, 24)]  # the one value read by eye
+
+
+def test_the_digitizer_refuses_a_file_that_is_not_the_figure(tmp_path, capsys):
+    bad = tmp_path / "Many_Plots.png"
+    bad.write_bytes(b"not a png")
+    assert _script("digitize_many_plots").main([str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: cannot read")

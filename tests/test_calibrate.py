@@ -13,7 +13,8 @@ def test_calibrate_prints_every_target_beside_a_measurement(capsys):
     out = capsys.readouterr().out
     for target in TARGETS:
         line = next(line for line in out.splitlines() if target.description in line)
-        assert "measured" in line and ("[ok ]" in line or "[OUT]" in line)
+        spread = target.key.startswith("subject_duration_small")  # one subject: no spread between subjects
+        assert "measured" in line and (("[n/a]" in line) if spread else ("[ok ]" in line or "[OUT]" in line))
     assert "32 trials, 0 failed" in out
 
 

@@ -7,7 +7,14 @@ import pandas as pd
 import pytest
 from sklearn.metrics import accuracy_score, confusion_matrix, f1_score, mean_squared_error, r2_score
 
-from phri_sim.driving_stats import PROFILE_POINTS, calibration_table, driving_trial_stats
+from phri_sim.driving_stats import (
+    MANY_PLOTS,
+    PROFILE_POINTS,
+    calibration_table,
+    driving_trial_stats,
+    many_plots_table,
+    subject_comparison,
+)
 from phri_sim.trial import online_metrics
 
 
@@ -67,6 +74,41 @@ def test_calibration_table_reads_each_target_from_its_own_trials():
     assert measured["profile_peak_24"] == "8.00"
     assert measured["onset_speed"] == "1.00" and measured["path_ratio"] == "1.05"
     assert len(per) == 8 and set(per.trials) == {1}
+    # per subject, the mean of its small-target cells: S1 (6.12 + 6.24) / 2, S2 (7.12 + 7.24) / 2
+    assert measured["subject_duration_small_fastest"] == "6.18"
+    assert measured["subject_duration_small_slowest"] == "7.18"
+
+
+def test_many_plots_table_has_every_colour_size_and_distance_once():
+    table = many_plots_table()
+    assert len(table) == 5 * 2 * 4 and not table.duplicated(["subject", "iod", "lp_cm"]).any()
+    row = table[(table.subject == "S5") & (table.iod == 5.0) & (table.lp_cm == 12.0)].iloc[0]
+    assert (row.colour, row.duration_s, row.avg_speed_cms, row.peak_time_pct) == ("blue", 8.59, 1.99, 11.4)
+    # calibration.md's reading of the figure holds in the table: every subject slower on small targets (on average
+    # over L_p; cyan at 20 cm is the one cell where it is not, 4.24 against 4.30 s)
+    for colour in ("red", "cyan", "magenta", "green", "blue"):
+        small, large = MANY_PLOTS[(colour, 5.0)][0], MANY_PLOTS[(colour, 3.0)][0]
+        assert np.mean(small) > np.mean(large)
+        assert sum(s > g for s, g in zip(small, large, strict=True)) >= (3 if colour == "cyan" else 4)
+
+
+def test_subject_comparison_against_hand_computed_differences():
+    stats, profiles = _stats_table()
+    _, per = calibration_table(stats, profiles)
+    table = subject_comparison(per).set_index(["subject", "iod"])
+    assert len(table) == 4 and set(table.cells) == {2}  # the paper's L_p 12 and 24 only
+    s1_large = table.loc[("S1", 3.0)]
+    assert s1_large.colour == "red"
+    # S1 at IoD 3: 4.12 and 4.24 s against red's 2.91 and 3.87 s
+    assert s1_large.duration_s == pytest.approx(4.18)
+    assert s1_large.paper_duration_s == pytest.approx((2.91 + 3.87) / 2)
+    assert s1_large.rms_duration_s == pytest.approx(np.sqrt(((4.12 - 2.91) ** 2 + (4.24 - 3.87) ** 2) / 2))
+    # S2 at IoD 5: 4.2 and 5.4 cm/s against cyan's 3.95 and 5.39 cm/s
+    s2_small = table.loc[("S2", 5.0)]
+    assert s2_small.rms_avg_speed_cms == pytest.approx(np.sqrt(((4.2 - 3.95) ** 2 + (5.4 - 5.39) ** 2) / 2))
+    assert s2_small.rms_peak_time_pct == pytest.approx(np.sqrt(((20 - 27.7) ** 2 + (20 - 27.7) ** 2) / 2))
+    # a subject the figure does not have is left out
+    assert subject_comparison(per.assign(subject="S9")).empty
 
 
 def test_online_scores_of_a_trial_against_sklearn():
@@ -89,3 +131,26 @@ def test_online_scores_of_a_trial_against_sklearn():
     assert out["adapted_before_contact"] and out["adapt_lead_s"] == pytest.approx(0.4)
     late = online_metrics(signals, {"t_adapt": 3.5, "t_c": 3.4})
     assert not late["adapted_before_contact"]
+
+
+def test_the_driving_stats_figure_draws_the_paper_subject_beside_each_a_subject_only():
+    from phri_sim.plotting import plot_driving_stats
+
+    rows = [
+        {"subject": subject, "iod": iod, "lp_cm": lp, "driving_s": 4.0, "avg_speed_mps": 0.05, "peak_time": 0.3}
+        for subject in ("S1", "X9")
+        for iod in (3.0, 5.0)
+        for lp in (12.0, 24.0)
+    ]
+    trials = pd.DataFrame(rows).assign(status="ok")
+
+    def paper_lines(fig):
+        return [
+            line for ax in fig.axes for line in ax.get_lines() if line.get_linestyle() == ":" and len(line.get_xdata())
+        ]
+
+    lines = paper_lines(plot_driving_stats(trials))
+    assert len(lines) == 3 * 2  # three rows x two target sizes, S1's only: X9 plays no one in the figure
+    durations_small = [list(line.get_ydata()) for line in lines]
+    assert list(MANY_PLOTS[("red", 5.0)][0]) in durations_small
+    assert not paper_lines(plot_driving_stats(trials, show_paper=False))

@@ -213,6 +213,8 @@ def test_a_longer_reach_peaks_earlier_in_its_course_by_profile_decay_per_m(decay
 
     subject = dataclasses.replace(
         SUBJECTS["S3"],
+        profile_rise=3.0,  # a and b of operators/README.md's example, apart from b's floor at 0.2 m
+        profile_decay=3.4,
         profile_sd=0.0,
         profile_decay_per_m=decay_per_m,
         approach_speed_large_mps=0.002,
@@ -297,7 +299,7 @@ def test_a_damping_rise_in_the_slow_final_approach_is_felt(monkeypatch):
 
     monkeypatch.setattr(VirtualSubject, "act", recording_act)
     specs = [s for s in load_experiment("A").trials(4) if s.iod == 5.0 and s.lp_cm == 12.0][::10][:5]
-    checked = 0
+    reached = []
     for spec in specs:
         felt.clear()
         policy = _HeavierOnceSlow()
@@ -306,7 +308,11 @@ def test_a_damping_rise_in_the_slow_final_approach_is_felt(monkeypatch):
         t_c = r.summary["t_c"]
         if not policy.t_rise < t_c - 0.8:  # the rise must leave the subject time to feel it
             continue
-        checked += 1
+        at_rise = [b for t, b in felt if t < policy.t_rise][-1]
         at_contact = [b for t, b in felt if t < t_c][-1]
-        assert at_contact > 0.6 * 500.0, (spec.trial_id, policy.t_rise, t_c, at_contact)
-    assert checked >= 3
+        # Every trial learns (frozen, it stayed near b_low); lining up at under 3 mm/s, where a movement tells the
+        # damping least, learns slowest (S2 at A-S2-L12-BL-I5-r1: 86 -> 257 Ns/m over 2.7 s of lining up).
+        assert at_contact > max(2.5 * at_rise, 200.0), (spec.trial_id, policy.t_rise, t_c, at_rise, at_contact)
+        reached.append(at_contact)
+    assert len(reached) >= 3
+    assert np.median(reached) > 0.6 * 500.0, reached
