@@ -3,7 +3,9 @@
 Runs a batch of Experiment A trials (every subject, L_p, corner and IoD; ``--reps`` repetitions) and prints the
 Driving statistics beside the targets of ``shared/reference/calibration.md``: duration, average and peak speed per
 L_p and target size, normalized time of the peak, speed at onset and at Contact, path length over straight distance,
-per subject. See ``operators/README.md`` for how the subjects' parameters were chosen with it.
+per subject, and each of S1-S5 beside the paper's subject it plays. The spread between subjects (the fastest and the
+slowest on small targets) is that of the subjects run: with ``--subjects`` naming a few, it is not the paper's five.
+See ``operators/README.md`` for how the subjects' parameters were chosen with it.
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ import pandas as pd
 __all__ = [
     "MANY_PLOTS",
     "MANY_PLOTS_COLOURS",
+    "MANY_PLOTS_L_P_CM",
     "MANY_PLOTS_PEAK_SHIFT",
     "PROFILE_POINTS",
     "TARGETS",
@@ -94,6 +95,7 @@ MANY_PLOTS_COLOURS: dict[str, str] = {"S1": "red", "S2": "cyan", "S3": "magenta"
 """The paper's subject each of Experiment A's virtual subjects plays: its colour in ``Many_Plots.png``."""
 
 MANY_PLOTS_L_P_CM = (12.0, 16.0, 20.0, 24.0)
+"""The perpendicular distances L_p [cm] of ``Many_Plots.png``, the order of :data:`MANY_PLOTS`' values."""
 
 MANY_PLOTS: dict[tuple[str, float], tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]] = {
     ("red", 5.0): ((3.85, 3.69, 4.06, 4.43), (4.29, 5.31, 5.63, 6.08), (25.1, 31.7, 30.1, 30.0)),
@@ -136,7 +138,13 @@ _SPREAD_KEYS = ("subject_duration_small_fastest", "subject_duration_small_slowes
 
 
 def many_plots_table() -> pd.DataFrame:
-    """:data:`MANY_PLOTS` as one row per colour, IoD and L_p, with the virtual subject that plays the colour."""
+    """:data:`MANY_PLOTS` as one row per colour, IoD and L_p, with the virtual subject that plays the colour.
+
+    Returns:
+        Columns ``subject``, ``colour``, ``iod`` [bits], ``lp_cm`` [cm], ``duration_s`` (mean Driving duration [s]),
+        ``avg_speed_cms`` (mean average speed [cm/s]) and ``peak_time_pct`` (mean time of the peak speed [% of
+        Driving]).
+    """
     subject_of = {colour: subject for subject, colour in MANY_PLOTS_COLOURS.items()}
     rows = []
     for (colour, iod), (durations, speeds, peaks) in MANY_PLOTS.items():

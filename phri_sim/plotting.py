@@ -50,7 +50,7 @@ from matplotlib.patches import Rectangle
 from numpy.typing import ArrayLike
 
 from phri_sim.data import Run
-from phri_sim.driving_stats import TARGETS, many_plots_table
+from phri_sim.driving_stats import MANY_PLOTS_COLOURS, TARGETS, many_plots_table
 from phri_sim.errors import ConfigError, DatasetError
 from phri_sim.learning.cv_report import scores_by_driving_duration
 from phri_sim.metrics import SUBTASK_NAMES, oscillation_spectrogram, r2, rmse, weighted_f1_from_confusion
@@ -380,8 +380,18 @@ def _sizes(iods: Sequence[float]) -> list[tuple[float, str]]:
     ]
 
 
+# S1-S5 in the colours of the paper's subjects they play (Many_Plots.png: matplotlib's r, c, m, g, b)
+_PAPER_COLORS = {"red": "r", "cyan": "c", "magenta": "m", "green": "g", "blue": "b"}
+
+
 def _subject_colors(subjects: Sequence[str]) -> dict[str, str]:
-    return {s: _CYCLE[k % len(_CYCLE)] for k, s in enumerate(sorted(subjects))}
+    """A colour per subject: S1-S5 that of the paper's subject each plays, any other from the cycle."""
+    paper = {s: _PAPER_COLORS[c] for s, c in MANY_PLOTS_COLOURS.items()}
+    others = [s for s in sorted(subjects) if s not in paper]
+    return {
+        **{s: paper[s] for s in subjects if s in paper},
+        **{s: _CYCLE[k % len(_CYCLE)] for k, s in enumerate(others)},
+    }
 
 
 def plot_driving_stats(trials: pd.DataFrame, show_targets: bool = True, show_paper: bool = True) -> Figure:
@@ -590,7 +600,8 @@ def plot_cartesian_trajectories(run: Run, max_trials: int | None = None, every: 
 
 def calibration_frame(summary: Mapping) -> pd.DataFrame:
     """The calibration table of a run's ``summary.json`` (statistic, target, measured, ok, source); empty if the
-    run has none."""
+    run has none. ``ok`` is None where the run cannot measure a statistic (the spread between subjects needs two
+    subjects and two IoDs)."""
     rows = summary.get("collection", {}).get("driving_calibration", [])
     cols = ["description", "target", "measured", "ok", "source"]
     df = pd.DataFrame(rows)

@@ -335,7 +335,7 @@ MANY_PLOTS_FIGURE = ROOT.parent / "shared" / "reference" / "Many_Plots.png"
     not MANY_PLOTS_FIGURE.exists(), reason="needs ../shared/reference/Many_Plots.png beside the checkout"
 )
 def test_the_many_plots_table_is_what_the_figure_shows():
-    from phri_sim.driving_stats import MANY_PLOTS
+    from phri_sim.driving_stats import MANY_PLOTS, MANY_PLOTS_L_P_CM
 
     read = _script("digitize_many_plots").digitize(MANY_PLOTS_FIGURE)
     index = {"duration_s": 0, "avg_speed_cms": 1, "peak_time_pct": 2}
@@ -343,13 +343,13 @@ def test_the_many_plots_table_is_what_the_figure_shows():
     hidden = []
     for (quantity, colour, iod), values in read.items():
         table = MANY_PLOTS[(colour, iod)][index[quantity]]
-        for lp, value, expected in zip((12, 16, 20, 24), values, table, strict=True):
+        for lp, value, expected in zip(MANY_PLOTS_L_P_CM, values, table, strict=True):
             if value is None:
                 hidden.append((quantity, colour, iod, lp))
             else:
                 assert value == pytest.approx(expected, abs=tolerance[quantity]), (quantity, colour, iod, lp)
     assert len(read) == 3 * 5 * 2
-    assert hidden == [("avg_speed_cms", "cyan", 3.0, 24)]  # the one value read by eye
+    assert hidden == [("avg_speed_cms", "cyan", 3.0, 24.0)]  # the one value read by eye
 
 
 def test_the_digitizer_refuses_a_file_that_is_not_the_figure(tmp_path, capsys):

@@ -12,6 +12,7 @@ from phri_sim.driving_stats import (
     PROFILE_POINTS,
     calibration_table,
     driving_trial_stats,
+    format_calibration,
     many_plots_table,
     subject_comparison,
 )
@@ -111,6 +112,17 @@ def test_subject_comparison_against_hand_computed_differences():
     assert subject_comparison(per.assign(subject="S9")).empty
 
 
+def test_the_overall_rms_counts_every_cell_once():
+    stats, profiles = _stats_table()
+    _, per = calibration_table(stats, profiles)
+    per = per.drop(per.index[(per.subject == "S1") & (per.iod == 3.0) & (per.lp_cm == 24.0)])  # a group of 1 cell
+    both = per.merge(many_plots_table(), on=["subject", "iod", "lp_cm"], suffixes=("", "_paper"))
+    expected = np.sqrt(np.mean((both.duration_s - both.duration_s_paper) ** 2))  # over the 7 cells, unweighted
+    table = pd.DataFrame([{"description": "x", "target": "1-2", "measured": "1", "ok": True}])
+    line = next(line for line in format_calibration(table, per).splitlines() if "cells, duration_s" in line)
+    assert line.strip() == f"rms over all 7 cells, duration_s: {expected:.2f} s"
+
+
 def test_online_scores_of_a_trial_against_sklearn():
     rng = np.random.default_rng(0)
     phase = np.repeat([0, 1, 2, 3], [200, 300, 1000, 500])
@@ -144,13 +156,21 @@ def test_the_driving_stats_figure_draws_the_paper_subject_beside_each_a_subject_
     ]
     trials = pd.DataFrame(rows).assign(status="ok")
 
-    def paper_lines(fig):
-        return [
-            line for ax in fig.axes for line in ax.get_lines() if line.get_linestyle() == ":" and len(line.get_xdata())
-        ]
+    def paper_lines_of(ax):
+        return [line for line in ax.get_lines() if line.get_linestyle() == ":" and len(line.get_xdata())]
 
-    lines = paper_lines(plot_driving_stats(trials))
+    def paper_lines(fig):
+        return [line for ax in fig.axes for line in paper_lines_of(ax)]
+
+    fig = plot_driving_stats(trials)
+    lines = paper_lines(fig)
     assert len(lines) == 3 * 2  # three rows x two target sizes, S1's only: X9 plays no one in the figure
-    durations_small = [list(line.get_ydata()) for line in lines]
-    assert list(MANY_PLOTS[("red", 5.0)][0]) in durations_small
+    small_durations, large_durations = fig.axes[0], fig.axes[1]  # row 1: small targets left, large right
+    (small,) = paper_lines_of(small_durations)
+    (large,) = paper_lines_of(large_durations)
+    assert list(small.get_ydata()) == list(MANY_PLOTS[("red", 5.0)][0])
+    assert list(large.get_ydata()) == list(MANY_PLOTS[("red", 3.0)][0])
+    # in S1's own colour, which is red, the colour of the paper's subject it plays
+    s1 = next(line for line in small_durations.get_lines() if line.get_label() == "S1")
+    assert small.get_color() == s1.get_color() == "r"
     assert not paper_lines(plot_driving_stats(trials, show_paper=False))

@@ -102,9 +102,8 @@ def test_distances_without_a_cell_on_both_sides_give_no_distance_finding():
     ]
 
 
-def test_the_report_lists_the_findings_under_the_per_subject_table():
-    per = _per(PEAKS)
-    summary = {
+def _collection_summary(per: pd.DataFrame, calibration: list[dict] | None = None) -> dict:
+    return {
         "experiment": "A",
         "collection": {
             "trials": {
@@ -122,7 +121,7 @@ def test_the_report_lists_the_findings_under_the_per_subject_table():
                     for name in ("Idle", "Tool-Attachment", "Driving", "Contact")
                 },
             },
-            "driving_calibration": [],
+            "driving_calibration": calibration or [],
             "driving_per_subject": per.to_dict(orient="records"),
             "timing": {
                 "wall_s": 1.0,
@@ -135,10 +134,35 @@ def test_the_report_lists_the_findings_under_the_per_subject_table():
             },
         },
     }
-    report = render_report(summary)
+
+
+def test_the_report_lists_the_findings_under_the_per_subject_table():
+    report = render_report(_collection_summary(_per(PEAKS)))
     table_end = report.index("| S2 | 24 | 5 |")
     finding = report.index("- time of peak speed later at the largest L_p than at the smallest: 50 %")
     assert table_end < finding
+
+
+def test_the_report_sets_each_subject_beside_the_paper_and_marks_what_it_cannot_measure():
+    calibration = [
+        {"description": "a statistic", "target": "1-2", "measured": "1.50", "ok": True},
+        {"description": "a spread", "target": "3.5-4.5", "measured": "n/a", "ok": None},
+        {"description": "another", "target": "1-2", "measured": "2.50", "ok": False},
+    ]
+    report = render_report(_collection_summary(_per(PEAKS), calibration))
+    assert "| a statistic | 1-2 | 1.50 | ok |" in report
+    assert "| a spread | 3.5-4.5 | n/a | n/a |" in report
+    assert "| another | 1-2 | 2.50 | **outside** |" in report
+    # S1 plays red: at IoD 3 it takes 4.12 and 4.24 s (L_p 12 and 24) against red's 2.91 and 3.87 s
+    rms = ((4.12 - 2.91) ** 2 / 2 + (4.24 - 3.87) ** 2 / 2) ** 0.5
+    assert f"| S1 (red) | 3 | 4.18 (3.39) | {rms:.2f} |" in report
+
+
+def test_the_paper_peak_shift_is_the_figures():
+    # Many_Plots.png's peak times at 24 against 12 cm (driving_stats.MANY_PLOTS), as the reports quote them
+    assert (
+        MANY_PLOTS_PEAK_SHIFT == "later in 8 of 10 cells, by -5.7 to +10.1 points, means +2.4 (large) and +5.0 (small)"
+    )
 
 
 @pytest.mark.parametrize("content", [b"{not json", b"[1, 2]", b"\xff\xfe"])

@@ -311,7 +311,7 @@ def test_a_damping_rise_in_the_slow_final_approach_is_felt(monkeypatch):
         at_rise = [b for t, b in felt if t < policy.t_rise][-1]
         at_contact = [b for t, b in felt if t < t_c][-1]
         # Every trial learns (frozen, it stayed near b_low); lining up at under 3 mm/s, where a movement tells the
-        # damping least, learns slowest (S2 at A-S2-L12-BL-I5-r1: 86 -> 257 Ns/m over 2.7 s of lining up).
+        # damping least, learns slowest (S2 at A-S2-L12-BL-I5-r1: about 89 -> 257 Ns/m over 2.7 s of lining up).
         assert at_contact > max(2.5 * at_rise, 200.0), (spec.trial_id, policy.t_rise, t_c, at_rise, at_contact)
         reached.append(at_contact)
     assert len(reached) >= 3
