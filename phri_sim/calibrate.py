@@ -10,20 +10,43 @@ See ``operators/README.md`` for how the subjects' parameters were chosen with it
 
 from __future__ import annotations
 
+import io
 import sys
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from phri_sim._cli import OneLineParser, names_list
-from phri_sim.driving_stats import calibration_table, driving_trial_stats, format_calibration
+from phri_sim.data import atomic_write_bytes, atomic_write_parquet
+from phri_sim.driving_stats import calibration_table, driving_trial_stats, format_calibration, subject_comparison
 from phri_sim.errors import PhriSimError
 from phri_sim.experiments import load_experiment
 from phri_sim.parallel import MAX_WORKERS_PER_CORE, default_workers, imap_unordered
 from phri_sim.subjects import load_subjects
 from phri_sim.trial import run_trial
 
-__all__ = ["calibrate", "main"]
+__all__ = ["CalibrationResult", "calibrate", "main", "write_calibration"]
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """What a calibration batch measured.
+
+    Attributes:
+        targets: One row per calibration target (key, description, target, measured, ok, source).
+        per_subject: Means per subject, IoD and L_p (duration [s], average speed [cm/s], peak time [%]).
+        trials: One row per completed trial: subject, IoD, L_p [cm], corner, repetition, the Driving statistics of
+            :func:`phri_sim.driving_stats.driving_trial_stats` (speeds in m/s), ``n_reaims``, ``hit`` and
+            ``speed_profile`` (the time-normalized speed profile [m/s], one list per trial).
+        counts: ``trials`` run, ``failed``, ``reaims`` and ``missed_first_touch``.
+    """
+
+    targets: pd.DataFrame
+    per_subject: pd.DataFrame
+    trials: pd.DataFrame
+    counts: dict
 
 
 def _one(job):
@@ -42,8 +65,8 @@ def calibrate(
     workers: int | None = None,
     subjects: list[str] | None = None,
     progress: bool = True,
-) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
-    """Run the calibration batch; returns (targets table, per-subject table, counts)."""
+) -> CalibrationResult:
+    """Run the calibration batch: ``reps`` repetitions of every condition of ``experiment`` for ``subjects``."""
     exp = load_experiment(experiment)
     known = load_subjects()
     names = subjects or list(exp.subjects)
@@ -64,6 +87,8 @@ def calibrate(
                 "subject": summary["subject"],
                 "iod": summary["iod"],
                 "lp_cm": summary["lp_cm"],
+                "corner": summary["corner"],
+                "rep": summary["rep"],
                 **stats,
                 "n_reaims": summary["n_reaims"],
                 "hit": summary["hit"],
@@ -78,7 +103,38 @@ def calibrate(
         "reaims": int(stats.n_reaims.sum()),
         "missed_first_touch": int((~stats.hit).sum()),
     }
-    return targets, per, counts
+    trials = stats.assign(speed_profile=[profile.tolist() for profile in profiles])
+    return CalibrationResult(targets, per, trials, counts)
+
+
+def write_calibration(result: CalibrationResult, out: str | Path) -> list[Path]:
+    """Write a calibration batch to the folder ``out`` (created): ``trials.parquet`` (:attr:`CalibrationResult.trials`),
+    ``targets.csv``, ``per_subject.csv``, ``comparison.csv`` (each subject beside the paper's,
+    :func:`phri_sim.driving_stats.subject_comparison`) and ``driving_stats.png`` (as the paper's ``Many_Plots.png``,
+    with the paper's means). Each file is written whole or not at all. Returns the paths written."""
+    import matplotlib.pyplot as plt
+
+    from phri_sim.plotting import plot_driving_stats
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [atomic_write_parquet(result.trials, out / "trials.parquet")]
+    for name, table in (
+        ("targets", result.targets),
+        ("per_subject", result.per_subject),
+        ("comparison", subject_comparison(result.per_subject)),
+    ):
+        buffer = io.StringIO()
+        table.to_csv(buffer, index=False)
+        paths.append(atomic_write_bytes(out / f"{name}.csv", buffer.getvalue().encode()))
+    figure = plot_driving_stats(result.trials.assign(status="ok"))
+    try:
+        buffer = io.BytesIO()
+        figure.savefig(buffer, format="png", dpi=110)
+    finally:
+        plt.close(figure)
+    paths.append(atomic_write_bytes(out / "driving_stats.png", buffer.getvalue()))
+    return paths
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,6 +144,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=None, help=f"processes (default {default_workers()})")
     parser.add_argument("--subjects", type=str, default=None, help="comma-separated subset (default: A's five)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs, CI)")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="also write the trials, tables and figure to this new or empty folder"
+    )
     args = parser.parse_args(argv)
     if not 1 <= args.reps <= 100 or (args.workers is not None and args.workers < 1):
         parser.error("--reps must be in [1, 100] and --workers at least 1")
@@ -98,8 +157,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--workers {args.workers}: at most {cap} on this machine ({default_workers()} cores)")
     # "--subjects ," or "" must not be read as a subject named "" (nor fall back to all subjects)
     subjects = None if args.subjects is None else names_list(parser, "--subjects", args.subjects, "S1,S2")
+    if args.out is not None and (args.out.is_file() or (args.out.is_dir() and any(args.out.iterdir()))):
+        parser.error(f"--out {args.out}: not a new or empty folder (nothing is overwritten)")
     try:
-        targets, per, counts = calibrate(
+        result = calibrate(
             "A",
             args.reps,
             args.seed,
@@ -107,14 +168,18 @@ def main(argv: list[str] | None = None) -> int:
             subjects,
             progress=not args.no_progress,
         )
-    except PhriSimError as exc:
+        written = write_calibration(result, args.out) if args.out is not None else []
+    except (PhriSimError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(format_calibration(targets, per))
+    counts = result.counts
+    print(format_calibration(result.targets, result.per_subject))
     print(
         f"\n{counts['trials']} trials, {counts['failed']} failed; first touch outside the circle in "
         f"{counts['missed_first_touch']}, {counts['reaims']} re-aims in all"
     )
+    if written:
+        print(f"wrote {', '.join(p.name for p in written)} in {args.out}")
     return 0
 
 
