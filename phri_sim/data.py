@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
+import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -95,27 +95,17 @@ SIGNAL_SCHEMA: tuple[str, ...] = ("t", "phase", *SIGNAL_COLUMNS[1:], "tau", "lam
 _SUMMARY_KEY = b"phri_sim.summary"
 
 
-def _file_mode() -> int:
-    mask = os.umask(0)  # reading the umask means setting it: put it straight back
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-_FILE_MODE = _file_mode()
-"""The mode ``open()`` gives a new file under this process's umask (``mkstemp`` gives 0600, which other users of a
-shared machine could not read)."""
-
-
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, rename), with the permissions
     a plain ``open()`` would give it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    # os.open lets the kernel apply the umask to 0666, as open() does (mkstemp's 0600 would hide a run from the other
+    # users of a shared machine); O_EXCL and a random name keep two writers apart
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
     try:
         with os.fdopen(fd, "wb") as f:
-            if hasattr(os, "fchmod"):
-                os.fchmod(f.fileno(), _FILE_MODE)
             f.write(data)
             f.flush()
             os.fsync(f.fileno())

@@ -42,17 +42,20 @@ ROWS = (
     ("avg_speed_cms", (700, 1290), (6.0, 4.0, 2.0)),
     ("peak_time_pct", (1340, 1900), (40.0, 30.0, 20.0, 10.0)),
 )
-QUANTITY_INDEX = {"duration_s": 0, "avg_speed_cms": 1, "peak_time_pct": 2}
+QUANTITY_INDEX = {quantity: k for k, (quantity, _, _) in enumerate(ROWS)}  # its place in MANY_PLOTS' values
 SIZES = (("small", 5.0), ("large", 3.0))  # left column, right column
+
+
+def _runs(sorted_indices: np.ndarray, max_gap: int) -> list[np.ndarray]:
+    """``sorted_indices`` split where two neighbours lie more than ``max_gap`` apart."""
+    if sorted_indices.size == 0:
+        return []
+    return np.split(sorted_indices, np.flatnonzero(np.diff(sorted_indices) > max_gap) + 1)
 
 
 def _line_centres(mask_counts: np.ndarray, min_count: int) -> list[float]:
     """Centres of the runs of indices whose count passes ``min_count`` (a grid line is 2-3 px wide)."""
-    idx = np.flatnonzero(mask_counts > min_count)
-    if idx.size == 0:
-        return []
-    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 2) + 1)
-    return [float(run.mean()) for run in runs]
+    return [float(run.mean()) for run in _runs(np.flatnonzero(mask_counts > min_count), 2)]
 
 
 def digitize(path: Path) -> dict[tuple[str, str, float], list[float | None]]:
@@ -84,8 +87,7 @@ def digitize(path: Path) -> dict[tuple[str, str, float], list[float | None]]:
                     if ys.size < 15:
                         values.append(None)
                         continue
-                    runs = np.split(ys, np.flatnonzero(np.diff(ys) > 3) + 1)
-                    y = top + float(max(runs, key=len).mean())
+                    y = top + float(max(_runs(ys, 3), key=len).mean())
                     values.append(float(slope * y + intercept))
                 out[(quantity, colour, iod)] = values
     return out
