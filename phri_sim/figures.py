@@ -1,4 +1,4 @@
-"""Regenerate the README's main figures as PNG files, headless.
+"""Regenerate the figures of the README and ``docs/results.md`` as PNG files, headless.
 
 Usage::
 
@@ -251,7 +251,8 @@ def write_figures(
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = OneLineParser(
-        prog="python -m phri_sim.figures", description="Regenerate the README's main figures as PNG files."
+        prog="python -m phri_sim.figures",
+        description="Regenerate the figures of the README and docs/results.md as PNG files.",
     )
     p.add_argument("--a", type=Path, default=None, help="Experiment A run (default runs/A-quick)")
     p.add_argument("--b", type=Path, default=None, help="Experiment B run (default runs/B-quick)")
@@ -260,7 +261,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--out",
         type=Path,
         default=Path("runs/figures"),
-        help="output folder (default runs/figures; the README's: docs/figures)",
+        help="output folder (default runs/figures; the docs': docs/figures)",
     )
     p.add_argument(
         "--dpi",

@@ -716,7 +716,7 @@ def oscillation_peak(
     of the segment, and 1 s windows resolve about 2 Hz (the 0.05 Hz bins come from zero padding). A velocity that
     falls from 1.2 cm/s to rest with a 50 ms time constant, without oscillating, reads 1.73 mm/s. Only the Contact
     samples are filtered (the padding is their odd extension): filtering the whole record and cutting Contact out
-    of it afterwards reads lower (by a quarter to a third in Experiment B), as the README's results say.
+    of it afterwards reads lower (by a quarter to a third in Experiment B), as ``docs/results.md`` says.
 
     Args:
         t: Sample times in [s], strictly increasing; uniform at ``fs_hz`` over Contact.

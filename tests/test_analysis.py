@@ -100,8 +100,8 @@ def test_estimator_onset_rebuilds_the_online_estimates(quick_runs, tmp_path, cap
     assert "latency" in capsys.readouterr().err
 
 
-def test_readme_numbers_recomputes_what_the_reports_store(quick_runs, capsys):
-    numbers = _script("readme_numbers")
+def test_results_numbers_recomputes_what_the_reports_store(quick_runs, capsys):
+    numbers = _script("results_numbers")
     assert numbers.main(["--a", str(quick_runs["A"]), "--b", str(quick_runs["B"]), "--c", str(quick_runs["C"])]) == 0
     captured = capsys.readouterr()
     out = captured.out
@@ -126,8 +126,8 @@ def test_readme_numbers_recomputes_what_the_reports_store(quick_runs, capsys):
     assert f"Spearman rho(duration, R^2): {outlast} of {len(held_small)};" in out.split("iod fold 5.0")[1]
 
 
-def test_readme_numbers_refuses_a_run_in_the_wrong_role(quick_runs, capsys):
-    numbers = _script("readme_numbers")
+def test_results_numbers_refuses_a_run_in_the_wrong_role(quick_runs, capsys):
+    numbers = _script("results_numbers")
     assert numbers.main(["--b", str(quick_runs["A"])]) == 2
     assert "are not those of B" in capsys.readouterr().err
 

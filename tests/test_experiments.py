@@ -211,7 +211,7 @@ def test_the_study_definitions_are_there():
 
 @pytest.mark.parametrize("path", STUDIES, ids=lambda p: p.stem)
 def test_every_study_of_c_pairs_with_c_and_changes_one_thing(path):
-    """The README's sensitivity studies of C: the same trials (ids and seeds), one condition changed."""
+    """C's sensitivity studies (docs/results.md): the same trials (ids and seeds), one condition changed."""
     c, study = load_experiment("C"), load_experiment(path)
     assert [(s.trial_id, s.seed) for s in c.trials(0)] == [(s.trial_id, s.seed) for s in study.trials(0)]
     changed = {

@@ -1,4 +1,4 @@
-"""The notebooks and the README's figures, run headless on the quick A -> B -> C chain; and the plotting helpers."""
+"""The notebooks and the docs' figures, run headless on the quick A -> B -> C chain; and the plotting helpers."""
 
 from __future__ import annotations
 

@@ -42,3 +42,29 @@ def test_own_controller_example_runs_and_its_policy_drives_the_damping():
     np.testing.assert_allclose(b[run_slow], 500.0, atol=1.0)
     np.testing.assert_allclose(b[run_fast], 100.0, atol=1.0)
     assert np.isfinite([result.summary["effort_j"], result.summary["osc_peak"]]).all()
+
+
+def _links(path: Path) -> list[tuple[str, str]]:
+    """The relative targets of ``path``'s Markdown links and images, with their anchors ("" where none)."""
+    targets = re.findall(r"\]\(([^)\s]+)\)", path.read_text())
+    return [(t.partition("#")[0], t.partition("#")[2]) for t in targets if not re.match(r"[a-z]+://", t)]
+
+
+def _anchors(path: Path) -> set[str]:
+    """GitHub's anchors of ``path``'s headings: lower case, punctuation but hyphens dropped, spaces to hyphens."""
+    headings = re.findall(r"^#+ (.+)$", path.read_text(), re.M)
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in headings}
+
+
+def test_the_docs_links_and_images_resolve_and_every_figure_is_shown():
+    pages = [ROOT / "README.md", ROOT / "docs" / "results.md"]
+    shown = set()
+    for page in pages:
+        for target, anchor in _links(page):
+            resolved = (page.parent / target).resolve() if target else page
+            assert resolved.exists(), f"{page.name}: link to {target} does not resolve"
+            if anchor and resolved.suffix == ".md":
+                assert anchor in _anchors(resolved), f"{page.name}: no heading #{anchor} in {target or page.name}"
+            shown.add(resolved)
+    figures = set((ROOT / "docs" / "figures").glob("*.png"))
+    assert figures and not figures - shown, sorted(p.name for p in figures - shown)

@@ -1,19 +1,19 @@
 """What changes to the deployed models' training do offline and online: a force augmentation of the subtask
 detector's training windows, and more training windows for the motion estimator.
 
-* ``--force f``: ``CVConfig.detector_force_augmentation`` (:mod:`phri_sim.learning.crossval`). A ran Driving at
-  b_low = 100 Ns/m, the lowest damping of the system. C1 drives at b_high = 500 Ns/m and C3 does after its adaptation,
-  and there the subjects push harder than in any of A's Driving; the LSTM detector reads part of that Driving as
-  Contact (the README, "Detection at high damping"). The augmentation multiplies each detector training window's
-  ||F_int|| and ||F_h|| by a factor log-uniform in [1, f]: the same movement under a k times heavier admittance
-  against a k times stiffer workpiece. 1 (the default) for none.
+* ``--force f``: ``CVConfig.detector_force_augmentation`` (:mod:`phri_sim.learning.crossval`). A ran Driving at b_low =
+  100 Ns/m, the lowest damping of the system. C1 drives at b_high = 500 Ns/m and C3 does after its adaptation, and there
+  the subjects push harder than in any of A's Driving; the LSTM detector reads part of that Driving as Contact
+  (docs/results.md, "Detection at high damping in Driving"). The augmentation multiplies each detector training window's
+  ||F_int|| and ||F_h|| by a factor log-uniform in [1, f]: the same movement under a k times heavier admittance against
+  a k times stiffer workpiece. 1 (the default) for none.
 * ``--estimator-window-factor k``: ``CVConfig.final_estimator_window_factor``, the deployed estimator's training
   windows as a multiple of the cross-validation's ``estimator_windows`` (the run's by default: 6 for a run made since
   that became the default, the detector's ``final_window_factor``, 2, for one made before). A's cross-validation shows
-  its estimators under-trained on 5000 windows (the README).
+  its estimators under-trained on 5000 windows (docs/results.md).
 * ``--estimator-onset-jitter J``: ``CVConfig.estimator_onset_jitter_s``, the deployed estimator's training windows
   filled from an onset shifted by up to J seconds either way (:mod:`phri_sim.learning.crossval`): online the window
-  starts where the voted detector first reports Driving, not at the protocol's onset (the README, "Why the estimate
+  starts where the voted detector first reports Driving, not at the protocol's onset (docs/results.md, "Why the estimate
   runs ahead of lambda"). 0 (the default) for none.
 
 For an Experiment A run and those settings the script

@@ -1,6 +1,6 @@
 """Why the online estimate runs ahead of lambda: the detected onset of Driving against the one the estimator trained on.
 
-The README's figures on the estimator's lead come from this script::
+The figures of ``docs/results.md`` on the estimator's lead come from this script::
 
     python docs/analysis/estimator_onset.py runs/B runs/C
 
@@ -9,7 +9,7 @@ The estimator trained on windows that start at the protocol's onset of Driving (
 ``OnlinePolicy``). For every completed trial of the controller (C3 by default) the script rebuilds, from the stored
 signals and the run's models, the estimate on each true-Driving step that has one, once from the detected onset
 (checked against the stored ``progress_est``: the same windows, the same model) and once from ``t_d``, and prints the
-mean error (estimate - lambda) of both over the pooled steps in lambda bins 0.1-0.2 ... 0.4-0.5 (the README's
+mean error (estimate - lambda) of both over the pooled steps in lambda bins 0.1-0.2 ... 0.4-0.5 (docs/results.md's
 measure), their R^2 over the pooled steps, and how far the detected onsets lie from ``t_d``. Runs at the models'
 every-step rate without latency only (elsewhere the stored phases are not the ones the estimator saw). A few seconds
 per run.

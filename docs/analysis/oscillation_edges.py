@@ -1,6 +1,6 @@
 """How much the oscillation metric at Contact depends on where its spectrogram windows lie at Contact's ends.
 
-The README's figures on the windows' edges come from this script::
+The figures of ``docs/results.md`` on the windows' edges come from this script::
 
     python docs/analysis/oscillation_edges.py runs/B runs/C
 

@@ -1,6 +1,6 @@
 """When Driving's speed peaks, counted from the onset of Driving and from the subject's own start of the reach.
 
-The README's and ``operators/README.md``'s figures on the peak-time pattern come from this script::
+The figures of ``docs/results.md`` and ``operators/README.md`` on the peak-time pattern come from this script::
 
     python docs/analysis/peak_time_from_reach_start.py runs/A
 

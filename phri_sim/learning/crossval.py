@@ -15,21 +15,21 @@ Training windows are drawn at random steps of the training trials (``detector_wi
 per fold, seeded): windows one step apart overlap by 98-99 %, so all of them would add computing time, not
 information. Folds run in parallel; each is seeded by the run's seed and its identity only.
 
-Optionally (``estimator_amplitude_augmentation`` > 1; off by default, as the paper's Table III has none), each
-training window of the trained estimators (LSTM, CNN, GPR) is scaled in amplitude before normalization, ||V|| and ||A||
-by one factor drawn log-uniformly in [1/a, a] per window: the same movement made over a longer or a shorter path in the
-same time, whose progress is the same. It is meant for the folds that extrapolate (a held-out L_p or IoD outside the
-training range); ``docs/analysis/estimator_training_study.py`` measures what it does (the README gives the figures:
-it helps a held-out distance, not a held-out target size). The factors come from a generator of their own, so the
-windows, the detectors and the evaluation are those of the run without it.
+Optionally (``estimator_amplitude_augmentation`` > 1; off by default, as the paper's Table III has none), each training
+window of the trained estimators (LSTM, CNN, GPR) is scaled in amplitude before normalization, ||V|| and ||A|| by one
+factor drawn log-uniformly in [1/a, a] per window: the same movement made over a longer or a shorter path in the same
+time, whose progress is the same. It is meant for the folds that extrapolate (a held-out L_p or IoD outside the training
+range); ``docs/analysis/estimator_training_study.py`` measures what it does (``docs/results.md`` gives the figures: it
+helps a held-out distance, not a held-out target size). The factors come from a generator of their own, so the windows,
+the detectors and the evaluation are those of the run without it.
 
 Optionally too (``estimator_time_stretch`` s > 1; off by default), each such window is cut from its trial's Driving
 slowed down in time by one factor drawn log-uniformly in [1, s] per window: the window ends at the same moment of the
 movement (so its tau and lambda are unchanged), its samples are read off the slowed movement (linear interpolation of
 the per-step features), ||V|| divided by the factor and ||A|| by its square. It gives the trained estimators Driving
-that lasts longer than any training trial, which is what the fold that holds out the small targets asks of them (the
-README). Approximate: the sensors' noise is slowed and scaled with the movement. Its factors have a generator of
-their own as well; with both options, a window is stretched first, then scaled.
+that lasts longer than any training trial, which is what the fold that holds out the small targets asks of them
+(``docs/results.md``). Approximate: the sensors' noise is slowed and scaled with the movement. Its factors have a
+generator of their own as well; with both options, a window is stretched first, then scaled.
 
 Optionally too (``detector_force_augmentation`` f > 1; off by default), each training window of the trained detectors
 has its ||F_int|| and ||F_h|| multiplied by one factor k drawn log-uniformly in [1, f] per window, ||V|| unchanged: the
@@ -37,21 +37,20 @@ same movement under an admittance k times heavier (F_int = m dV/dt + b V with m 
 times stiffer (F_env with K times k), which takes k times the forces. A ran Driving at b_low, the lowest damping of the
 system, so a controller that drives at a higher one (C1 at b_high = 5 b_low; C3 after its adaptation) asks the
 detector for pushes harder than any of A's Driving; ``docs/analysis/deployed_models_study.py`` measures what the
-augmentation does online (the README gives the figures). Approximate: a subject pushing against a heavier robot
+augmentation does online (``docs/results.md`` gives the figures). Approximate: a subject pushing against a heavier robot
 also moves more slowly, which the augmentation does not show, and the sensors' noise is scaled with the forces. Its
 factors have a generator of their own, so the estimators and the evaluation are those of the run without it.
 
-Optionally too (``estimator_onset_jitter_s`` J > 0; off by default), each training window of the trained estimators
-is filled from an onset shifted by a time drawn uniformly in [-J, J] per window instead of from the protocol's t_d:
-online the window starts where the voted detector first reports Driving, which on new subjects is mostly a little
-early (the README, "Why the estimate runs ahead of lambda"), so the estimator sees some of the hold as movement, or,
+Optionally too (``estimator_onset_jitter_s`` J > 0; off by default), each training window of the trained estimators is
+filled from an onset shifted by a time drawn uniformly in [-J, J] per window instead of from the protocol's t_d: online
+the window starts where the voted detector first reports Driving, which on new subjects is mostly a little early
+(``docs/results.md``, "Why the estimate runs ahead of lambda"), so the estimator sees some of the hold as movement, or,
 when late, misses the movement's first samples. An earlier onset lets the window take the hold's own samples; a later
-one fills the movement's first samples with zeros (never past the window's end: online the estimator does not run
-before the detected onset). The targets stay tau and lambda of the protocol's Driving. J is an a-priori width, the
-voting buffer's 0.2 s being the natural one, not fitted to any online run. Its shifts have a generator of their own,
-so the windows' ends, the detectors and the evaluation are those of the run without it. It cannot be combined with
-the time stretch (a slowed Driving has no hold of its own to read).
-"""
+one fills the movement's first samples with zeros (never past the window's end: online the estimator does not run before
+the detected onset). The targets stay tau and lambda of the protocol's Driving. J is an a-priori width, the voting
+buffer's 0.2 s being the natural one, not fitted to any online run. Its shifts have a generator of their own, so the
+windows' ends, the detectors and the evaluation are those of the run without it. It cannot be combined with the time
+stretch (a slowed Driving has no hold of its own to read)."""
 
 from __future__ import annotations
 
@@ -130,7 +129,8 @@ class CVConfig:
     """The deployed estimator's training windows as a multiple of ``estimator_windows`` (None: ``final_window_factor``,
     as the detector's). The cross-validation does not use it. 6: the cross-validation's 5000 windows leave the
     estimators under-trained (their validation loss still falls at the 40th epoch), and the deployed model is not held
-    to the cross-validation's time budget (the README: its R^2 online in B from 0.84 to 0.94, 64 s more training)."""
+    to the cross-validation's time budget (``docs/results.md``: its R^2 online in B from 0.84 to 0.94,
+    64 s more training)."""
 
     def __post_init__(self) -> None:
         for name, lowest, largest, meaning in (

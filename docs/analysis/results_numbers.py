@@ -1,9 +1,9 @@
-"""The README's result figures that the runs' own ``report.md`` and ``summary.json`` do not print, recomputed.
+"""The figures of ``docs/results.md`` that the runs' own ``report.md`` and ``summary.json`` do not print, recomputed.
 
-The README's section "Results of the full runs" quotes, beside the reports' figures, numbers computed from the runs'
+``docs/results.md`` quotes, beside the reports' figures, numbers computed from the runs'
 ``trials.parquet`` and ``signals/``. This script recomputes them::
 
-    python docs/analysis/readme_numbers.py --a runs/A --b runs/B --c runs/C \\
+    python docs/analysis/results_numbers.py --a runs/A --b runs/B --c runs/C \\
         --b-rates runs/B-rate10 runs/B-rate50 runs/B-rate100 runs/B-rate250 \\
         --b-latencies runs/B-lat50 runs/B-lat100 runs/B-lat250 \\
         --c-variants runs/C-spindle-go runs/C-spindle-grab runs/C-no-vibration runs/C-on-spring
@@ -16,7 +16,7 @@ controller (one value per trial) unless a line says "pooled" (summed over the st
 2 ms control steps of ``signals/``; "true" subtasks are the protocol's ``phase`` (0 Idle, 1 Tool-Attachment,
 2 Driving, 3 Contact), "read as" the voted online subtask ``phase_pred`` as the controller received it; the
 estimator's scored steps are the true-Driving steps with an estimate (as in :mod:`phri_sim.online_report`). It
-prints, grouped by the README's paragraphs:
+prints, grouped by the page's sections:
 
 * The virtual subjects (``--a``): median path length / straight distance; share of trials whose first touch is
   inside the target; trials re-aimed at least once, split into first-touch misses and others.
@@ -74,7 +74,7 @@ from phri_sim.testbed import CONTROL_PERIOD_S
 IDLE, TOOL, DRIVING, CONTACT = (int(p) for p in (Phase.IDLE, Phase.TOOL_ATTACHMENT, Phase.DRIVING, Phase.CONTACT))
 B_HIGH = DampingLevels().high_ns_per_m  # the damping C2 and C3 move to in Contact [Ns/m]
 NORMAL = np.asarray(next(f.default for f in fields(TaskGeometry) if f.name == "normal"))  # the oscillation's axis
-LAST_QUARTER_FROM = 0.75  # lambda at which the README's "last quarter of the path" starts
+LAST_QUARTER_FROM = 0.75  # lambda at which docs/results.md's "last quarter of the path" starts
 DRILLING_DEPTH_M = 0.0005  # "the steps past 0.5 mm of depth"
 ERROR_BINS = [0.1, 0.2, 0.3, 0.4, 0.5]  # lambda bins of the estimate's mean error at the rates
 SIGNALS = ["t", "phase", "b", "vx", "vy", "vz", "fh_x", "fh_y", "fh_z", "fenv_x", "fenv_y", "fenv_z", "depth", "lam"]
@@ -118,7 +118,9 @@ def load(path: Path, role: str) -> Run:
         PhriSimError: It is not a finished run, or its controllers are not those of the role.
     """
     run = load_run(path)
-    needed, exact, _ = ROLE_CONTROLLERS[role]  # the figures' roles: the same runs give the same README paragraphs
+    needed, exact, _ = ROLE_CONTROLLERS[
+        role
+    ]  # the figures' roles: the same runs give the same paragraphs of docs/results.md
     found = set(run.trials.controller.astype(str))
     if not (found == needed if exact else needed <= found):
         raise PhriSimError(f"{path}: its trials' controllers ({', '.join(sorted(found))}) are not those of {role}")
