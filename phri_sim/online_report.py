@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from phri_sim.admittance import DampingLevels
 from phri_sim.data import Run
 from phri_sim.drilling import SPINDLE_SWITCH_ON
 from phri_sim.errors import ConfigError
@@ -26,6 +27,7 @@ __all__ = [
     "PAPER",
     "TIMING_METRICS",
     "adaptation_counts",
+    "damping_at_contact",
     "online_section",
     "pair_units",
     "split_progress_pairs",
@@ -110,7 +112,24 @@ def timing_metrics(run: Run, trial_id: str) -> dict[str, float]:
     return _timing(run.signals(trial_id, columns=_TIMING_COLUMNS))
 
 
-_TIMING_COLUMNS = ["t", "phase", "phase_pred", "lam", "progress_est"]
+_TIMING_COLUMNS = ["t", "b", "phase", "phase_pred", "lam", "progress_est"]
+
+B_HIGH_NS_PER_M = DampingLevels().high_ns_per_m
+"""The Contact damping the learned controllers move to [Ns/m] (the runs use the default levels)."""
+
+
+def damping_at_contact(s: pd.DataFrame, t_contact_s: float) -> float:
+    """The admittance damping b [Ns/m] at the first step of Contact (the first step at or after ``t_contact_s``, in
+    [s]); NaN when the trial never reached Contact.
+
+    This is what the tool met the workpiece with, whatever set it: C3's early adaptation, or the detector reading
+    Contact before it began. :func:`adaptation_counts` counts the adaptation itself.
+    """
+    if not math.isfinite(t_contact_s):
+        return math.nan
+    t = s.t.to_numpy(dtype=float)
+    k = int(np.searchsorted(t, t_contact_s - 1e-9))
+    return float(s.b.iloc[k]) if k < len(t) else math.nan
 
 
 def _timing(s: pd.DataFrame) -> dict[str, float]:
@@ -223,6 +242,9 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     rmse_after, r2_after = _pooled_regression([a for _, a in split])
     after_share = sum(len(a[0]) for _, a in split) / max(sum(len(b[0]) + len(a[0]) for b, a in split), 1)
     post_s = (c3.t_c - c3.t_adapt).where(c3.adapted_before_contact) if len(c3) else pd.Series(dtype=float)
+    ok["b_at_contact"] = [damping_at_contact(signals[r.trial_id], r.t_c) for r in ok.itertuples()]
+    at_high = ok.b_at_contact >= B_HIGH_NS_PER_M - 1e-3  # reached b_high (not on its way there) when Contact began
+    reached = ok.b_at_contact.notna()
     data.update(
         {
             "accuracy": accuracy,
@@ -272,6 +294,12 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
         f"| C3 trials adapted before Contact (of those that reached it) | {_pct(adapted)} ({n_adapted} of "
         f"{n_reached}{f', {n_reached_failed} of them failed' if n_reached_failed else ''}) | "
         f"{_pct(paper.get('adapted_share'))} |",
+        f"| trials whose damping had reached b_high ({B_HIGH_NS_PER_M:g} Ns/m) when Contact began (of those that "
+        "reached it; whatever set it, the adaptation or Contact read early) | "
+        + ", ".join(
+            f"{c} {int(at_high[g.index].sum())} of {int(reached[g.index].sum())}" for c, g in ok.groupby("controller")
+        )
+        + " | |",
         f"| inference per step: LSTM detector | {data['detector_us']:.0f} us | |",
         f"| inference per step: CNN estimator (while Driving) | {data['estimator_us']:.0f} us | |",
         "",
@@ -289,19 +317,23 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
                 "estimator_r2": g_r2,
                 "estimator_r2_median": float(g.estimator_r2.median()),
                 "estimator_coverage": float(g.estimator_coverage.mean()),
+                "b_at_contact_median_ns_per_m": float(g.b_at_contact.median()) if reached[g.index].any() else math.nan,
+                "at_b_high_at_contact": int(at_high[g.index].sum()),
+                "reached_contact": int(reached[g.index].sum()),
             }
         )
     data["by_controller"] = by_controller
     if len(by_controller) > 1:
         md += [
             "| controller | subtask accuracy | weighted F1 | estimator RMSE | estimator R^2 | estimator R^2 (median "
-            "per trial) | Driving with an estimate |",
-            "|---|---|---|---|---|---|---|",
+            "per trial) | Driving with an estimate | damping when Contact began (median) |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         md += [
             f"| {r['controller']} | {100 * r['accuracy']:.1f} % | {r['weighted_f1']:.3f} | "
             f"{r['estimator_rmse']:.4f} | {r['estimator_r2']:.3f} | "
-            f"{r['estimator_r2_median']:.3f} | {100 * r['estimator_coverage']:.1f} % |"
+            f"{r['estimator_r2_median']:.3f} | {100 * r['estimator_coverage']:.1f} % | "
+            f"{r['b_at_contact_median_ns_per_m']:.0f} Ns/m |"
             for r in by_controller
         ]
         md.append("")

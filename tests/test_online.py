@@ -491,7 +491,7 @@ def test_the_report_scores_the_estimator_before_and_after_the_adaptation(tmp_pat
         est = lam + gen.normal(0, 0.08, n)
         est[gen.random(n) < 0.1] = np.nan  # steps without an estimate are not scored
         est[phase != 2] = gen.random((phase != 2).sum())  # nor are those outside true Driving
-        signals = {"t": t, "phase": phase, "phase_pred": phase, "lam": lam, "progress_est": est}
+        signals = {"t": t, "b": np.full(n, 500.0), "phase": phase, "phase_pred": phase, "lam": lam, "progress_est": est}
         pd.DataFrame(signals).to_parquet(tmp_path / "signals" / f"{trial_id}.parquet")
         scored = (phase == 2) & np.isfinite(est)
         pooled.append((lam[scored], est[scored]))
@@ -581,8 +581,13 @@ def _two_controller_run(tmp_path, c3_wrong_steps: int):
             if controller == "C3":
                 pred[5 : 5 + c3_wrong_steps] = 1
             est = np.where(pred == 2, lam, np.nan)
+            # The damping: C2 meets Contact (t = 2 s, step 100) at b_low and rises after it; C3 at b_high, but in
+            # its third unit it adapted late and is half-way up the cubic then.
+            b = np.where(t < 2.0 + 0.01, 100.0, 500.0) if controller == "C2" else np.where(t < 1.5, 100.0, 500.0)
+            if controller == "C3" and rep == 3:
+                b[99:102] = 299.5
             trial_id = f"B-S6-L18-BR-I4-{controller}-r{rep}"
-            frame = {"t": t, "phase": phase, "phase_pred": pred, "lam": lam, "progress_est": est}
+            frame = {"t": t, "b": b, "phase": phase, "phase_pred": pred, "lam": lam, "progress_est": est}
             pd.DataFrame(frame).to_parquet(tmp_path / "signals" / f"{trial_id}.parquet")
             confusion = np.zeros((4, 4), int)
             np.add.at(confusion, (phase, pred), 1)
@@ -617,6 +622,32 @@ def test_the_report_says_whether_detection_differs_between_controllers(tmp_path)
     section = online_section(_two_controller_run(tmp_path / "same", c3_wrong_steps=0), "B")
     assert section["accuracy_differs_between"] == []
     assert "no pair differs significantly" in section["markdown"]
+
+
+def test_the_report_gives_the_damping_each_controller_met_contact_with(tmp_path):
+    """The damping at the first Contact step (t = t_c), per controller: C2 at b_low in every unit, C3 at b_high in 11
+    of 12 (one mid-way up its cubic); the failed trial has no signals and is not counted."""
+    from phri_sim.online_report import online_section
+
+    section = online_section(_two_controller_run(tmp_path, c3_wrong_steps=0), "B")
+    got = {r["controller"]: r for r in section["by_controller"]}
+    assert (got["C2"]["at_b_high_at_contact"], got["C2"]["reached_contact"]) == (0, 12)
+    assert (got["C3"]["at_b_high_at_contact"], got["C3"]["reached_contact"]) == (11, 12)
+    assert got["C2"]["b_at_contact_median_ns_per_m"] == 100.0 and got["C3"]["b_at_contact_median_ns_per_m"] == 500.0
+    assert "C2 0 of 12, C3 11 of 12" in section["markdown"]
+
+
+def test_damping_at_contact_reads_the_first_step_of_contact():
+    import pandas as pd
+
+    from phri_sim.online_report import damping_at_contact
+
+    s = pd.DataFrame({"t": np.arange(5) * 0.002, "b": [100.0, 150.0, 250.0, 400.0, 500.0]})
+    assert damping_at_contact(s, 0.004) == 250.0  # on a step (to floating-point rounding of the times)
+    assert damping_at_contact(s, 0.002 * 3 + 1e-12) == 400.0
+    assert damping_at_contact(s, 0.0051) == 400.0  # between steps: the first step at or after it
+    assert math.isnan(damping_at_contact(s, math.nan))  # no Contact
+    assert math.isnan(damping_at_contact(s, 0.02))  # Contact after the record ends
 
 
 @pytest.mark.parametrize("stage", ["B", "C"])
