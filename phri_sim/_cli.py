@@ -15,6 +15,10 @@ class OneLineParser(argparse.ArgumentParser):
     Subcommand parsers made with ``add_subparsers()`` inherit the class.
     """
 
+    def __init__(self, *args, description: str | None = None, **kwargs) -> None:
+        # The descriptions come from module docstrings: their reST ``literals`` read as plain text in --help.
+        super().__init__(*args, description=description.replace("``", "") if description else description, **kwargs)
+
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"error: {message} (see --help)\n")
 

@@ -13,6 +13,7 @@ the schedule may change it). The damping moves between levels along a cubic with
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 from phri_sim.errors import ConfigError
@@ -51,8 +52,8 @@ def zoh_coefficients(mass_kg: float, damping_ns_per_m: float, dt_s: float) -> tu
     Returns:
         ``(a, g)`` with ``v[k+1] = a v[k] + g F[k]``; ``a = exp(-b dt/m)``, ``g = (1 - a)/b`` in [m/(N s)].
     """
-    if mass_kg <= 0 or damping_ns_per_m <= 0 or dt_s <= 0:
-        raise ConfigError("mass, damping and dt must be positive")
+    if not all(math.isfinite(v) and v > 0 for v in (mass_kg, damping_ns_per_m, dt_s)):  # NaN passes "<= 0"
+        raise ConfigError("mass, damping and dt must be finite and positive")
     a = math.exp(-damping_ns_per_m * dt_s / mass_kg)
     return a, (1.0 - a) / damping_ns_per_m
 
@@ -64,6 +65,10 @@ def cubic_blend(s: float) -> float:
     if s >= 1.0:
         return 1.0
     return s * s * (3.0 - 2.0 * s)
+
+
+def _is_damping(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and 1.0 <= value <= 10_000.0
 
 
 class DampingSchedule:
@@ -78,8 +83,8 @@ class DampingSchedule:
     """
 
     def __init__(self, initial_ns_per_m: float, transition_s: float = 0.2) -> None:
-        if not (math.isfinite(initial_ns_per_m) and initial_ns_per_m > 0):
-            raise ConfigError(f"initial damping {initial_ns_per_m} must be a positive number of Ns/m")
+        if not _is_damping(initial_ns_per_m):  # DampingLevels' and FixedDamping's range; NaN and None fail too
+            raise ConfigError(f"initial damping {initial_ns_per_m!r} must be a number in [1, 10000] Ns/m")
         if not (0.0 <= transition_s <= 5.0):
             raise ConfigError(f"transition_s={transition_s} must be in [0, 5] s")
         self.transition_s = float(transition_s)
@@ -100,8 +105,8 @@ class DampingSchedule:
         """
         if target_ns_per_m == self._target:
             return
-        if not (math.isfinite(target_ns_per_m) and target_ns_per_m > 0):
-            raise ConfigError(f"damping target {target_ns_per_m} must be a positive number of Ns/m")
+        if not _is_damping(target_ns_per_m):  # DampingLevels' and FixedDamping's range; NaN and None fail too
+            raise ConfigError(f"damping target {target_ns_per_m!r} must be a number in [1, 10000] Ns/m")
         self._start_value = self.value(t_s)
         self._target = float(target_ns_per_m)
         self._t_start = float(t_s)

@@ -72,7 +72,7 @@ def bench_scripted_loop(steps: int, repeats: int) -> float:
             testbed.step(forces[k])
         times.append((time.perf_counter() - start) / steps)
         if testbed.stop_reason:
-            raise RuntimeError(f"benchmark trial stopped: {testbed.stop_reason.describe()}")
+            raise PhriSimError(f"benchmark trial stopped: {testbed.stop_reason.describe()}")
     return min(times)
 
 
@@ -98,26 +98,26 @@ def _online_models(models: str | None):
     from phri_sim.learning.nets import architecture, build_network
     from phri_sim.metrics import SUBTASK_NAMES
 
-    folder = tempfile.mkdtemp(prefix="phri_sim_bench_")
     torch.manual_seed(0)
-    for name, task, window, kind, outputs, target in (
-        ("detector", "subtask", DETECTOR_WINDOW, "lstm", 4, "phase"),
-        ("estimator", "progress", ESTIMATOR_WINDOW, "cnn", 1, "lambda"),
-    ):
-        arch = architecture(kind, len(window.features), outputs, window.steps)
-        norm = Normalizer((0.0,) * len(window.features), (1.0,) * len(window.features))
-        save_model(
-            folder,
-            name,
-            build_network(arch),
-            task=task,
-            target=target,
-            window=window,
-            normalizer=norm,
-            arch=arch,
-            classes=list(SUBTASK_NAMES) if task == "subtask" else None,
-        )
-    return OnlineModels.load(folder), "untrained networks of the deployed architectures"
+    with tempfile.TemporaryDirectory(prefix="phri_sim_bench_") as folder:  # loaded into memory, then removed
+        for name, task, window, kind, outputs, target in (
+            ("detector", "subtask", DETECTOR_WINDOW, "lstm", 4, "phase"),
+            ("estimator", "progress", ESTIMATOR_WINDOW, "cnn", 1, "lambda"),
+        ):
+            arch = architecture(kind, len(window.features), outputs, window.steps)
+            norm = Normalizer((0.0,) * len(window.features), (1.0,) * len(window.features))
+            save_model(
+                folder,
+                name,
+                build_network(arch),
+                task=task,
+                target=target,
+                window=window,
+                normalizer=norm,
+                arch=arch,
+                classes=list(SUBTASK_NAMES) if task == "subtask" else None,
+            )
+        return OnlineModels.load(folder), "untrained networks of the deployed architectures"
 
 
 def bench_online(loaded, source: str, repeats: int) -> dict:
@@ -188,8 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not (math.isfinite(args.seconds) and 0 < args.seconds <= MAX_SECONDS):
         parser.error(f"--seconds must be positive and at most {MAX_SECONDS:g}, not {args.seconds:g}")
-    if args.repeats < 1:
-        parser.error("--repeats must be at least 1")
+    if not 1 <= args.repeats <= 100:
+        parser.error("--repeats must be in [1, 100]")
     if args.skip_online and args.models is not None:
         parser.error("--models is for the online loop, which --skip-online leaves out")
     try:
@@ -197,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
     except PhriSimError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 def _bench(args) -> int:

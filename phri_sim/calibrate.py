@@ -11,7 +11,10 @@ See ``operators/README.md`` for how the subjects' parameters were chosen with it
 from __future__ import annotations
 
 import io
+import os
+import shutil
 import sys
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,9 +24,10 @@ import pandas as pd
 from phri_sim._cli import OneLineParser, names_list
 from phri_sim.data import atomic_write_bytes, atomic_write_parquet
 from phri_sim.driving_stats import calibration_table, driving_trial_stats, format_calibration, subject_comparison
-from phri_sim.errors import PhriSimError
+from phri_sim.errors import ConfigError, PhriSimError
 from phri_sim.experiments import load_experiment
 from phri_sim.parallel import MAX_WORKERS_PER_CORE, default_workers, imap_unordered
+from phri_sim.paths import cannot_write_in, file_in_the_way
 from phri_sim.subjects import load_subjects
 from phri_sim.trial import run_trial
 
@@ -66,21 +70,31 @@ def calibrate(
     subjects: list[str] | None = None,
     progress: bool = True,
 ) -> CalibrationResult:
-    """Run the calibration batch: ``reps`` repetitions of every condition of ``experiment`` for ``subjects``."""
+    """Run the calibration batch: ``reps`` repetitions of every condition of ``experiment`` for ``subjects``.
+
+    Raises:
+        ConfigError: ``reps`` or ``seed`` out of range, ``subjects`` not a list of known names.
+        PhriSimError: Every trial failed.
+    """
+    for key, value, lo, hi in (("reps", reps, 1, 100), ("seed", seed, 0, 2**63 - 1)):
+        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+            raise ConfigError(f"{key} must be an integer in [{lo}, {hi}], not {value!r}")
+    if isinstance(subjects, str):  # "S1" would be read as the subjects S and 1
+        raise ConfigError(f"subjects must be a list of names, such as [{subjects!r}], not a string")
     exp = load_experiment(experiment)
     known = load_subjects()
     names = subjects or list(exp.subjects)
     unknown = [n for n in names if n not in known]
     if unknown:
-        raise PhriSimError(f"unknown subjects: {', '.join(unknown)}")
+        raise ConfigError(f"unknown subjects: {', '.join(unknown)}")
     exp = exp.__class__(**{**exp.__dict__, "subjects": tuple(names), "repetitions": reps})
     specs = exp.trials(seed)
     jobs = [(spec, known[spec.subject]) for spec in specs]
-    rows, profiles, failed = [], [], 0
+    rows, profiles, failed = [], [], []
     results = sorted(imap_unordered(_one, jobs, workers=workers, desc="calibration", unit="trial", progress=progress))
     for _, (summary, stats, profile) in results:
         if stats is None:
-            failed += 1
+            failed.append(summary)
             continue
         rows.append(
             {
@@ -95,11 +109,17 @@ def calibrate(
             }
         )
         profiles.append(profile)
+    if not rows:  # nothing to compute the statistics from (a subject file whose subjects all stop, say)
+        first = failed[0] if failed else {}
+        raise PhriSimError(
+            f"all {len(specs)} calibration trials failed, e.g. {first.get('trial_id', '?')}: "
+            f"{first.get('error') or 'no reason recorded'}"
+        )
     stats = pd.DataFrame(rows)
     targets, per = calibration_table(stats, np.array(profiles))
     counts = {
         "trials": len(specs),
-        "failed": failed,
+        "failed": len(failed),
         "reaims": int(stats.n_reaims.sum()),
         "missed_first_touch": int((~stats.hit).sum()),
     }
@@ -111,13 +131,30 @@ def write_calibration(result: CalibrationResult, out: str | Path) -> list[Path]:
     """Write a calibration batch to the folder ``out`` (created): ``trials.parquet`` (:attr:`CalibrationResult.trials`),
     ``targets.csv``, ``per_subject.csv``, ``comparison.csv`` (each subject beside the paper's,
     :func:`phri_sim.driving_stats.subject_comparison`) and ``driving_stats.png`` (as the paper's ``Many_Plots.png``,
-    with the paper's means). Each file is written whole or not at all. Returns the paths written."""
+    with the paper's means). The files are written together or not at all: into a hidden folder beside ``out``,
+    which then takes its place (``out`` must be new or empty). Returns the paths written.
+
+    Raises:
+        OSError: A file could not be written; nothing is left behind.
+    """
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scratch = out.with_name(f".{out.name}.{uuid.uuid4().hex}.tmp")
+    scratch.mkdir()
+    try:
+        names = [p.name for p in _write_calibration_files(result, scratch)]
+        os.replace(scratch, out)  # onto a new or empty folder: atomic, and refused onto one that holds files
+    except BaseException:
+        shutil.rmtree(scratch, ignore_errors=True)
+        raise
+    return [out / name for name in names]
+
+
+def _write_calibration_files(result: CalibrationResult, out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     from phri_sim.plotting import plot_driving_stats
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     paths = [atomic_write_parquet(result.trials, out / "trials.parquet")]
     for name, table in (
         ("targets", result.targets),
@@ -157,8 +194,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--workers {args.workers}: at most {cap} on this machine ({default_workers()} cores)")
     # "--subjects ," or "" must not be read as a subject named "" (nor fall back to all subjects)
     subjects = None if args.subjects is None else names_list(parser, "--subjects", args.subjects, "S1,S2")
-    if args.out is not None and (args.out.is_file() or (args.out.is_dir() and any(args.out.iterdir()))):
-        parser.error(f"--out {args.out}: not a new or empty folder (nothing is overwritten)")
+    if args.out is not None:
+        _check_out(parser, args.out)
     try:
         result = calibrate(
             "A",
@@ -168,19 +205,47 @@ def main(argv: list[str] | None = None) -> int:
             subjects,
             progress=not args.no_progress,
         )
-        written = write_calibration(result, args.out) if args.out is not None else []
-    except (PhriSimError, OSError) as exc:
+    except PhriSimError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("interrupted: nothing written", file=sys.stderr)
+        return 130
     counts = result.counts
+    # The table first: a batch of many minutes is on the screen even if --out cannot be written after all.
     print(format_calibration(result.targets, result.per_subject))
     print(
         f"\n{counts['trials']} trials, {counts['failed']} failed; first touch outside the circle in "
         f"{counts['missed_first_touch']}, {counts['reaims']} re-aims in all"
     )
-    if written:
+    if subjects is not None and set(subjects) != set(load_experiment("A").subjects):
+        print(
+            "note: --subjects picks other subjects than A's five: the statistics pooled over subjects, and the "
+            "spread between them, are not comparable with the paper's (each subject's own row is)"
+        )
+    if args.out is not None:
+        try:
+            written = write_calibration(result, args.out)
+        except OSError as exc:
+            why = exc.strerror or exc
+            print(f"error: --out {args.out}: not written ({why}); nothing was left there", file=sys.stderr)
+            return 2
         print(f"wrote {', '.join(p.name for p in written)} in {args.out}")
     return 0
+
+
+def _check_out(parser: OneLineParser, out: Path) -> None:
+    """Refuse an ``--out`` the batch could not be written to, before the batch (not after it)."""
+    if out.is_file() or (out.is_dir() and any(out.iterdir())):
+        parser.error(f"--out {out}: not a new or empty folder (nothing is overwritten)")
+    blocking = file_in_the_way(out)
+    if blocking is not None:
+        parser.error(f"--out {out}: {blocking} is a file, not a folder")
+    # The files are written in a folder beside out (created with the folders above it if need be).
+    existing = next(p for p in out.absolute().parents if p.exists())
+    why = cannot_write_in(existing)
+    if why:
+        parser.error(f"--out {out}: cannot write in {existing} ({why})")
 
 
 if __name__ == "__main__":

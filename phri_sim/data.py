@@ -40,7 +40,7 @@ import json
 import os
 import uuid
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
@@ -130,14 +130,16 @@ def _json_default(value):
 
 
 def atomic_write_parquet(df: pd.DataFrame, path: str | Path, metadata: dict | None = None) -> Path:
-    """Write ``df`` as Parquet (zstd), atomically, with optional JSON ``metadata`` stored in the schema."""
+    """Write ``df`` as Parquet (zstd, with page checksums), atomically, with optional JSON ``metadata`` stored in
+    the schema."""
     table = pa.Table.from_pandas(df, preserve_index=False)
     if metadata is not None:
         meta = dict(table.schema.metadata or {})
         meta[_SUMMARY_KEY] = json.dumps(metadata, sort_keys=True, default=_json_default).encode()
         table = table.replace_schema_metadata(meta)
     sink = pa.BufferOutputStream()
-    pq.write_table(table, sink, compression="zstd")
+    # Page CRCs: a file damaged on disk is refused when read (the readers verify them), not loaded as other values.
+    pq.write_table(table, sink, compression="zstd", write_page_checksum=True)
     return atomic_write_bytes(path, sink.getvalue().to_pybytes())
 
 
@@ -161,7 +163,7 @@ def read_trial_summary(path: str | Path) -> dict:
 def read_signals(path: str | Path, columns: list[str] | None = None) -> pd.DataFrame:
     """One trial's signals, checked against :data:`SIGNAL_SCHEMA`."""
     try:
-        df = pd.read_parquet(path, columns=columns)
+        df = pd.read_parquet(path, columns=columns, page_checksum_verification=True)
     except (OSError, pa.ArrowInvalid) as exc:
         raise DatasetError(f"{path}: cannot read signals ({exc})") from exc
     wanted = columns if columns is not None else SIGNAL_SCHEMA
@@ -183,9 +185,9 @@ class Run:
     """
 
     path: Path
-    trials: pd.DataFrame
-    summary: dict
-    info: dict
+    trials: pd.DataFrame = field(repr=False)  # a notebook cell showing a run must not print every trial
+    summary: dict = field(repr=False)
+    info: dict = field(repr=False)
 
     @property
     def ok_trials(self) -> pd.DataFrame:
@@ -245,7 +247,7 @@ def _read_table(path: Path, columns, unreadable: str, lacking) -> pd.DataFrame:
     """The Parquet table at ``path``, which must hold ``columns``; else a DatasetError naming the file, with
     ``unreadable`` (formatted with the reader's ``exc``) or ``lacking(missing columns)``."""
     try:
-        df = pd.read_parquet(path)
+        df = pd.read_parquet(path, page_checksum_verification=True)  # older files: no CRCs to check
     except (OSError, pa.ArrowInvalid) as exc:
         raise DatasetError(f"{path}: {unreadable.format(exc=exc)}") from None
     missing = [c for c in columns if c not in df.columns]
@@ -265,6 +267,8 @@ def load_run(path: str | Path) -> Run:
     if not trials_path.is_file():
         raise DatasetError(f"{path} is not a finished run: no trials.parquet (run python -m phri_sim.run_experiment)")
     trials = _read_table(trials_path, TRIAL_COLUMNS, "cannot read ({exc})", lambda cols: f"missing columns {cols}")
+    # The file's columns are in alphabetical order; the table reads best with the trial's identity first.
+    trials = trials[[*TRIAL_COLUMNS, *(c for c in trials.columns if c not in TRIAL_COLUMNS)]]
     return Run(path=path, trials=trials, summary=read_json(path / "summary.json"), info=read_json(path / "run.json"))
 
 
@@ -279,7 +283,7 @@ def read_json(path: str | Path) -> dict:
         return {}
     try:
         value = json.loads(p.read_text())
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:  # Recursion: nested too deep
         hint = (
             "; it holds only figures derived from the trials: delete it and run again with --resume to make it anew "
             "(for an A run that computes the cross-validation again)"

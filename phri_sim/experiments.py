@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import math
 import numbers
 import re
 import tomllib
@@ -57,7 +58,10 @@ SQUARE_MAX_CM = 24.0
 """The largest side of the target square [cm] (its corners stay on the 30 cm workpiece)."""
 
 CONTROLLERS = ("rule", "C1", "C2", "C3")
-"""``rule``: Experiment A's hard-coded detector. C1: fixed 500 Ns/m. C2: learned detector. C3: detector + estimator."""
+"""``rule``: Experiment A's hard-coded detector. C1: fixed 500 Ns/m. C2: learned detector. C3: detector + estimator.
+A definition may also name controllers of its own (letters, digits, ``_``, ``-``, ``.``): they run from Python, with
+a policy factory that builds them (:class:`phri_sim.online.OnlinePolicyFactory`'s ``own``), not from
+``run_experiment``."""
 
 _KEYS = {
     "name",
@@ -87,8 +91,8 @@ _QUICK_KEYS = {"lp_cm", "corners", "iod", "repetitions", "subjects", "controller
 
 def target_diameter_m(lp_m: float, iod: float) -> float:
     """Target diameter W [m] for perpendicular distance ``lp_m`` [m] and index of difficulty ``iod``, eq. (9)."""
-    if lp_m <= 0 or iod <= 0:
-        raise ConfigError("L_p and IoD must be positive")
+    if not (math.isfinite(lp_m) and math.isfinite(iod) and lp_m > 0 and iod > 0):  # NaN passes "<= 0"
+        raise ConfigError(f"L_p = {lp_m!r} m and IoD = {iod!r} bits must be finite and positive")
     return lp_m / (2.0**iod - 1.0)
 
 
@@ -158,10 +162,10 @@ class TrialSpec:
             raise ConfigError(f"trial corner must be one of {CORNERS}, not {self.corner!r}")
         if self.workpiece not in WORKPIECES:
             raise ConfigError(f"trial workpiece must be 'spring' or 'drill', not {self.workpiece!r}")
-        for key, lo in (("rep", 1), ("seed", 0)):
+        for key, lo, hi in (("rep", 1, 100), ("seed", 0, 2**63 - 1)):  # a seed is stored as int64
             value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lo:
-                raise ConfigError(f"trial {key} must be an integer of at least {lo}, not {value!r}")
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
+                raise ConfigError(f"trial {key} must be an integer in [{lo}, {hi}], not {value!r}")
         if not isinstance(self.spindle, SpindleConfig):
             raise ConfigError(f"trial spindle must be a SpindleConfig, not {type(self.spindle).__name__}")
         if len(self.trial_id) > TRIAL_ID_MAX_CHARS:  # it names a file, with a temporary suffix while written
@@ -255,9 +259,12 @@ class ExperimentDef:
         bad = [c for c in self.corners if c not in CORNERS]
         if bad or not self.corners:
             raise ConfigError(f"{where}: corners must be a non-empty list of {CORNERS}, got {list(self.corners)}")
-        bad = [c for c in self.controllers if c not in CONTROLLERS]
+        bad = [c for c in self.controllers if not (isinstance(c, str) and _NAME.fullmatch(c))]
         if bad or not self.controllers:
-            raise ConfigError(f"{where}: controllers must be a non-empty list of {CONTROLLERS}, got {bad}")
+            raise ConfigError(
+                f"{where}: controllers must be a non-empty list of {CONTROLLERS} or names of your own (letters, "
+                f"digits, '_', '-' or '.'), got {bad or list(self.controllers)}"
+            )
         if isinstance(self.repetitions, bool) or not (
             isinstance(self.repetitions, int) and 1 <= self.repetitions <= 100
         ):

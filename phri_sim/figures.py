@@ -42,6 +42,7 @@ Two studies beyond the paper, written when their runs are given:
 
 from __future__ import annotations
 
+import io
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -54,10 +55,10 @@ import matplotlib.pyplot as plt
 
 from phri_sim import plotting
 from phri_sim._cli import OneLineParser
-from phri_sim.data import Run, load_run
+from phri_sim.data import Run, atomic_write_bytes, load_run
 from phri_sim.drilling import SPINDLE_SWITCH_ON
 from phri_sim.errors import DatasetError, PhriSimError
-from phri_sim.paths import file_in_the_way
+from phri_sim.paths import cannot_write_in, file_in_the_way
 
 __all__ = ["FIGURE_NAMES", "ROLE_CONTROLLERS", "STUDY_FIGURE_NAMES", "main", "write_figures"]
 
@@ -241,9 +242,12 @@ def write_figures(
             continue
         try:
             path = out / f"{name}.png"
-            fig.savefig(path, dpi=dpi)
+            buffer = io.BytesIO()
+            fig.savefig(buffer, format="png", dpi=dpi)
         finally:
             plt.close(fig)
+        # Whole or not at all: a kill or a full disk mid-write must not leave a truncated PNG for an older one.
+        atomic_write_bytes(path, buffer.getvalue())
         note(f"wrote {path}")
         written.append(path)
     return written
@@ -300,16 +304,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.out.mkdir(parents=True, exist_ok=True)  # now, not after the runs are read
     except OSError as exc:
         p.error(f"--out {args.out}: cannot create the folder ({exc.strerror or exc})")
-    written = write_figures(
-        args.a,
-        args.b,
-        args.c,
-        args.out,
-        dpi=args.dpi,
-        b_rates=args.b_rates,
-        c_variant=args.c_variant,
-        b_latencies=args.b_latencies,
-    )
+    why = cannot_write_in(args.out)
+    if why:
+        p.error(f"--out {args.out}: cannot write in it ({why})")
+    try:
+        written = write_figures(
+            args.a,
+            args.b,
+            args.c,
+            args.out,
+            dpi=args.dpi,
+            b_rates=args.b_rates,
+            c_variant=args.c_variant,
+            b_latencies=args.b_latencies,
+        )
+    except OSError as exc:  # a full disk, say: the figures written so far are whole, the one being written is not there
+        print(f"error: --out {args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: the figures written so far are whole", file=sys.stderr)
+        return 130
     if not written:
         if created and not any(args.out.iterdir()):
             args.out.rmdir()  # made for nothing: leave no empty folder behind

@@ -31,7 +31,8 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -80,16 +81,22 @@ class OnlineConfig:
     always_estimate: bool = False
 
     def __post_init__(self) -> None:
+        for key in ("vote_steps", "update_every_steps", "latency_steps", "max_steps"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int):  # 1.5 steps would run the models every 3
+                raise ConfigError(f"{key} must be a whole number of control steps, not {value!r}")
         if not (0.0 < self.adaptation_threshold <= 1.0):
             raise ConfigError("adaptation_threshold must be in (0, 1]")
+        if not (1.0 <= self.fixed_damping_ns_per_m <= 10_000.0):  # NaN fails too
+            raise ConfigError(f"fixed_damping_ns_per_m={self.fixed_damping_ns_per_m!r} must be in [1, 10000] Ns/m")
         if not (1 <= self.vote_steps <= 5000):
             raise ConfigError("vote_steps must be in [1, 5000]")
         if not (1 <= self.update_every_steps <= 500):
             raise ConfigError("update_every_steps must be in [1, 500]")
         if not (0 <= self.latency_steps <= 500):
             raise ConfigError("latency_steps must be in [0, 500]")
-        if self.max_steps < 1:
-            raise ConfigError("max_steps must be at least 1")
+        if not (1 <= self.max_steps <= 10_000_000):  # 20000 s of trial; its buffers are allocated up front
+            raise ConfigError("max_steps must be in [1, 10000000]")
         if self.backend not in ("numba", "torch"):
             raise ConfigError(f"backend must be 'numba' or 'torch', not {self.backend!r}")
 
@@ -120,12 +127,31 @@ _CACHE: dict[str, OnlineModels] = {}
 
 @dataclass(frozen=True)
 class OnlinePolicyFactory:
-    """Builds each trial's policy from its controller name (picklable; loads the models once per process)."""
+    """Builds each trial's policy from its controller name (picklable; loads the models once per process).
+
+    Attributes:
+        models_dir: The deployed models' folder (A's ``models/``).
+        config: The online pipeline's settings.
+        own: Controllers of your own beside C1, C2 and C3: name -> a callable of no arguments that returns a fresh
+            :class:`~phri_sim.policies.DampingPolicy` for each trial (a class, or a module-level function, so that
+            the factory stays picklable for the worker processes). Their trials need no models.
+    """
 
     models_dir: str
     config: OnlineConfig = OnlineConfig()
+    own: Mapping[str, Callable[[], DampingPolicy]] = field(default_factory=dict)
 
-    def __call__(self, spec) -> OnlinePolicy:
+    def __post_init__(self) -> None:
+        clash = sorted(set(self.own) & {"rule", "C1", "C2", "C3"})
+        if clash:
+            raise ConfigError(f"own controllers may not take the names of the built-in ones: {clash}")
+        bad = sorted(name for name, make in self.own.items() if not callable(make))
+        if bad:
+            raise ConfigError(f"own controllers {bad} must map to a callable that returns a DampingPolicy")
+
+    def __call__(self, spec) -> DampingPolicy:
+        if spec.controller in self.own:
+            return self.own[spec.controller]()
         if self.models_dir not in _CACHE:
             _CACHE[self.models_dir] = OnlineModels.load(self.models_dir)
         return OnlinePolicy(spec.controller, _CACHE[self.models_dir], self.config)

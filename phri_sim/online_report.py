@@ -3,15 +3,19 @@ beside the paper's figures."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 
 from phri_sim.admittance import DampingLevels
 from phri_sim.data import Run
 from phri_sim.drilling import SPINDLE_SWITCH_ON
-from phri_sim.errors import ConfigError
+from phri_sim.errors import ConfigError, DatasetError
+from phri_sim.experiments import CONTROLLERS
 from phri_sim.metrics import (
     SUBTASK_NAMES,
     maximum_threshold,
@@ -27,6 +31,7 @@ __all__ = [
     "PAPER",
     "TIMING_METRICS",
     "adaptation_counts",
+    "controller_test_families",
     "damping_at_contact",
     "online_section",
     "pair_units",
@@ -85,7 +90,8 @@ def total_confusion(trials: pd.DataFrame) -> np.ndarray:
     ok = trials[trials.status == "ok"] if "status" in trials else trials
     if "online_confusion" not in ok or ok.empty:
         return np.zeros((4, 4), dtype=int)
-    mats = [np.asarray(c, dtype=np.int64).reshape(4, 4) for c in ok.online_confusion if c is not None]
+    # A controller of your own has no detector, so no confusion (None, or NaN in a table with learned ones).
+    mats = [np.asarray(c, dtype=np.int64).reshape(4, 4) for c in ok.online_confusion if _is_confusion(c)]
     return np.sum(mats, axis=0) if mats else np.zeros((4, 4), dtype=int)
 
 
@@ -112,7 +118,7 @@ def timing_metrics(run: Run, trial_id: str) -> dict[str, float]:
     return _timing(run.signals(trial_id, columns=_TIMING_COLUMNS))
 
 
-_TIMING_COLUMNS = ["t", "b", "phase", "phase_pred", "lam", "progress_est"]
+_TIMING_COLUMNS = ["t", "phase", "phase_pred", "lam", "progress_est"]
 
 B_HIGH_NS_PER_M = DampingLevels().high_ns_per_m
 """The Contact damping the learned controllers move to [Ns/m] (the runs use the default levels)."""
@@ -132,12 +138,46 @@ def damping_at_contact(s: pd.DataFrame, t_contact_s: float) -> float:
     return float(s.b.iloc[k]) if k < len(t) else math.nan
 
 
+def _cell(value: float, fmt: str, unit: str = "") -> str:
+    """A table cell: the value with its unit, or "-" where there is none (a controller of your own has no
+    detector or estimator)."""
+    return f"{value:{fmt}}{unit}" if math.isfinite(value) else "-"
+
+
+def _is_confusion(c) -> bool:
+    return c is not None and not (isinstance(c, float) and math.isnan(c))
+
+
+_ONLINE_OUTPUTS = ("phase_pred", "progress_est")
+
+
+def _report_signals(run: Run, trial_id: str) -> pd.DataFrame:
+    """What the report reads of a trial's signals. A controller of your own records no online outputs (no
+    ``phase_pred``, ``progress_est``): they read NaN, and its detection and estimation metrics NaN."""
+    path = run.signals_path(trial_id)
+    try:
+        present = set(pq.read_schema(path).names)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise DatasetError(f"{path}: cannot read signals ({exc})") from exc
+    wanted = [*_TIMING_COLUMNS, "b"]
+    s = run.signals(trial_id, columns=[c for c in wanted if c in present or c not in _ONLINE_OUTPUTS])
+    for column in _ONLINE_OUTPUTS:
+        if column not in s:
+            s[column] = np.nan
+    return s
+
+
 def _timing(s: pd.DataFrame) -> dict[str, float]:
-    detection = subtask_metrics(s.t.to_numpy(dtype=float), s.phase.to_numpy(), s.phase_pred.to_numpy())
     _, lam, est = _selected(s)
+    pred = s.phase_pred.to_numpy()
+    if not np.isfinite(pred.astype(float)).all():  # no detector: a controller of your own
+        concurrency = fluctuation = math.nan
+    else:
+        detection = subtask_metrics(s.t.to_numpy(dtype=float), s.phase.to_numpy(), pred)
+        concurrency, fluctuation = detection.concurrency, detection.fluctuation_hz
     return {
-        "online_concurrency": detection.concurrency,
-        "online_fluctuation_hz": detection.fluctuation_hz,
+        "online_concurrency": concurrency,
+        "online_fluctuation_hz": fluctuation,
         "estimator_max_threshold": maximum_threshold(est) if len(est) else math.nan,
         "estimator_mistiming": mistiming(lam, est) if len(est) else math.nan,
     }
@@ -195,6 +235,19 @@ def _pooled_regression(pairs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[floa
     return (rmse(truth, est), r2(truth, est)) if len(truth) > 2 else (math.nan, math.nan)
 
 
+def controller_test_families(controllers: list[str]) -> list[list[tuple[str, str]]]:
+    """The families of paired tests, in the order the controllers first appear: the pairs of the built-in
+    controllers, then (when there are any) those with a controller of your own, against each built-in one and each
+    other; each family is Bonferroni-corrected over its own size. One family when all are built in."""
+    built_in = [c for c in controllers if c in CONTROLLERS]
+    own = [c for c in controllers if c not in CONTROLLERS]
+    paper = list(itertools.combinations(built_in, 2))
+    if not own:
+        return [paper]
+    mine = [(o, c) for o in own for c in built_in] + list(itertools.combinations(own, 2))
+    return [f for f in (paper, mine) if f]
+
+
 def pair_units(trials: pd.DataFrame) -> pd.Series:
     """The unit of the paired tests, per trial: the same subject, corner, L_p, IoD and repetition under each
     controller."""
@@ -219,7 +272,7 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
         md.append("No trial completed.")
         return {"markdown": "\n".join(md), **data}
     # Each trial's signals are read once, for the timing metrics and the estimator's scored steps.
-    signals = {trial_id: run.signals(trial_id, columns=_TIMING_COLUMNS) for trial_id in ok.trial_id}
+    signals = {trial_id: _report_signals(run, trial_id) for trial_id in ok.trial_id}
     timing = pd.DataFrame([_timing(signals[trial_id]) for trial_id in ok.trial_id], index=ok.index)
     ok[list(TIMING_METRICS)] = timing[list(TIMING_METRICS)]
     confusion = total_confusion(ok)
@@ -308,11 +361,12 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     for controller, g in ok.groupby("controller"):
         conf = total_confusion(g)
         g_rmse, g_r2 = _pooled_regression([pairs[t] for t in g.trial_id])
+        detected = conf.sum() > 0  # not for a controller of your own
         by_controller.append(
             {
                 "controller": controller,
-                "accuracy": float(np.trace(conf) / conf.sum()),
-                "weighted_f1": weighted_f1_from_confusion(conf),
+                "accuracy": float(np.trace(conf) / conf.sum()) if detected else math.nan,
+                "weighted_f1": weighted_f1_from_confusion(conf) if detected else math.nan,
                 "estimator_rmse": g_rmse,
                 "estimator_r2": g_r2,
                 "estimator_r2_median": float(g.estimator_r2.median()),
@@ -330,10 +384,10 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
             "|---|---|---|---|---|---|---|---|",
         ]
         md += [
-            f"| {r['controller']} | {100 * r['accuracy']:.1f} % | {r['weighted_f1']:.3f} | "
-            f"{r['estimator_rmse']:.4f} | {r['estimator_r2']:.3f} | "
-            f"{r['estimator_r2_median']:.3f} | {100 * r['estimator_coverage']:.1f} % | "
-            f"{r['b_at_contact_median_ns_per_m']:.0f} Ns/m |"
+            f"| {r['controller']} | {_cell(100 * r['accuracy'], '.1f', ' %')} | {_cell(r['weighted_f1'], '.3f')} | "
+            f"{_cell(r['estimator_rmse'], '.4f')} | {_cell(r['estimator_r2'], '.3f')} | "
+            f"{_cell(r['estimator_r2_median'], '.3f')} | {_cell(100 * r['estimator_coverage'], '.1f', ' %')} | "
+            f"{_cell(r['b_at_contact_median_ns_per_m'], '.0f', ' Ns/m')} |"
             for r in by_controller
         ]
         md.append("")
@@ -373,26 +427,40 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
                 "q75": q75,
                 "mean": float(ok.loc[ok.controller == c, metric].mean()),
             }
-            cells.append(f"{q50:.4g} [{q25:.4g}-{q75:.4g}]")
+            cells.append(f"{q50:.4g} [{q25:.4g}-{q75:.4g}]" if math.isfinite(q50) else "-")
         md.append(f"| {label} | " + " | ".join(cells) + " |")
     data["task_metrics"] = stats
     if len(controllers) >= 2:
         ok["unit"] = pair_units(ok)
+        families = controller_test_families(list(pd.unique(ok.controller)))
         tests = []
         for metric in COMPARED_METRICS:
             wide = long_to_wide(ok, "unit", "controller", metric)
-            t = pairwise_wilcoxon(wide, alpha=0.001)
-            t.insert(0, "metric", metric)
-            tests.append(t)
+            # A controller of your own has no detector or estimator: no tests of their metrics with it.
+            valued = {c for c in wide.columns if np.isfinite(wide[c].to_numpy(dtype=float)).any()}
+            for family in families:
+                pairs = [p for p in family if set(p) <= valued]
+                if not pairs:
+                    continue
+                t = pairwise_wilcoxon(wide, alpha=0.001, pairs=pairs)
+                t.insert(0, "metric", metric)
+                tests.append(t)
         tests = pd.concat(tests, ignore_index=True)
-        n_pairs = len(controllers) * (len(controllers) - 1) // 2
         data["tests"] = tests.to_dict(orient="records")
+        if len(families) == 1:
+            n_pairs = len(families[0])
+            family = f"over the {n_pairs} controller pair{'s' if n_pairs > 1 else ''}"
+        else:
+            family = (
+                f"over the {len(families[0])} pairs of the paper's controllers, and apart from them over the "
+                f"{len(families[1])} pairs with a controller of your own (a family of its own: adding it leaves the "
+                "paper's pairs as they were)"
+            )
         md += [
             "",
             "Paired Wilcoxon signed-rank tests (pairs: same subject, corner, L_p, IoD and repetition), Bonferroni-"
-            f"corrected over the {n_pairs} controller pair{'s' if n_pairs > 1 else ''}, alpha = 0.001; pairs whose "
-            "values are equal are left out of the ranks (scipy's default): n counts the pairs, in brackets those "
-            "the test ranks:",
+            f"corrected {family}, alpha = 0.001; pairs whose values are equal are left out of the ranks (scipy's "
+            "default): n counts the pairs, in brackets those the test ranks:",
             "",
             "| metric | pair | n (ranked) | p | p (Bonferroni) | significant |",
             "|---|---|---|---|---|---|",

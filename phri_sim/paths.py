@@ -26,6 +26,8 @@ def data_dir(name: str) -> Path:
     candidates = []
     override = os.environ.get("PHRI_SIM_DATA")
     if override:
+        if not Path(override).is_dir():  # a typo must not run on the checkout's subjects without a word
+            raise ConfigError(f"PHRI_SIM_DATA={override!r} is not a folder")
         candidates.append(Path(override) / name)
     candidates += [_PACKAGE_DIR.parent / name, _PACKAGE_DIR / "_data" / name]
     for path in candidates:

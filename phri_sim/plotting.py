@@ -54,7 +54,7 @@ from phri_sim.driving_stats import MANY_PLOTS_COLOURS, TARGETS, many_plots_table
 from phri_sim.errors import ConfigError, DatasetError
 from phri_sim.learning.cv_report import scores_by_driving_duration
 from phri_sim.metrics import SUBTASK_NAMES, oscillation_spectrogram, r2, rmse, weighted_f1_from_confusion
-from phri_sim.online_report import total_confusion, trial_progress_pairs
+from phri_sim.online_report import controller_test_families, total_confusion, trial_progress_pairs
 from phri_sim.stats import PAIRWISE_COLUMNS, long_to_wide, pairwise_wilcoxon
 
 __all__ = [
@@ -144,6 +144,19 @@ PHASE_COLORS = ("#d9d9d9", "#fdd0a2", "#c6dbef", "#c7e9c0")
 _LP_COLORS = {12.0: "tab:red", 16.0: "tab:green", 20.0: "tab:blue", 24.0: "tab:purple", 18.0: "tab:orange"}
 """L_p [cm] -> colour, as in the paper's Velocity_Profiles.png."""
 _CYCLE = ("tab:red", "tab:green", "tab:blue", "tab:purple", "tab:cyan", "tab:orange", "tab:brown", "tab:pink")
+_MODEL_FAMILY_COLORS = dict(zip(("LSTM", "CNN", "MLP", "GPR", "DTW", "MJ"), _CYCLE, strict=False))
+"""One colour per model family in every cross-validation figure (CNN-t and CNN-x alike), so the tau and lambda
+figures read the same way."""
+
+
+def _model_colors(models: Sequence[str]) -> dict[str, str]:
+    """A model's family colour (its name up to ``-t`` or ``-x``); models of no known family take the colours left."""
+    spare = iter(c for c in _CYCLE if c not in _MODEL_FAMILY_COLORS.values())
+    colors = {}
+    for m in models:
+        family = m.removesuffix("-t").removesuffix("-x")
+        colors[m] = _MODEL_FAMILY_COLORS.get(family) or next(spare, "tab:gray")
+    return colors
 
 
 # --------------------------------------------------------------------------------------------------------------------
@@ -157,6 +170,7 @@ def paired_tests(
     value_col: str,
     alpha: float = ALPHA,
     order: Sequence[str] | None = None,
+    pairs: Sequence[tuple[str, str]] | None = None,
 ) -> pd.DataFrame:
     """Pairwise Wilcoxon signed-rank tests (Bonferroni) between the groups of a long table, paired by unit.
 
@@ -171,6 +185,8 @@ def paired_tests(
         alpha: Family-wise level.
         order: Groups to compare and their order (default: order of appearance); groups absent from ``df`` are
             skipped.
+        pairs: The family of pairs to test (default: every pair of the groups compared); pairs with a group absent
+            from ``df`` are skipped, and the Bonferroni factor is the number of pairs left.
     """
     units = [unit_cols] if isinstance(unit_cols, str) else list(unit_cols)
     keys = [*units, group_col]
@@ -191,7 +207,11 @@ def paired_tests(
         wide = wide[[g for g in wanted if g in wide.columns]]
         if wide.shape[1] < 2:
             return empty
-        return pairwise_wilcoxon(wide, alpha=alpha)
+        if pairs is not None:
+            pairs = [p for p in pairs if set(p) <= set(wide.columns)]
+            if not pairs:
+                return empty
+        return pairwise_wilcoxon(wide, alpha=alpha, pairs=pairs)
     except ConfigError:
         return empty
 
@@ -280,20 +300,21 @@ def box_panel(
     data = [_finite(groups[k]) for k in labels]
     positions = np.arange(1, len(labels) + 1, dtype=float)
     filled = [i for i, d in enumerate(data) if d.size]
+    draw_points = bool(filled) and (points or (points is None and max(d.size for d in data) <= 30))
     if filled:
         bp = ax.boxplot(
             [data[i] for i in filled],
             positions=positions[filled],
             widths=0.6,
             patch_artist=True,
-            showfliers=True,
+            showfliers=not draw_points,  # with the points drawn, a flier would be drawn twice
             flierprops={"markersize": 2, "alpha": 0.5},
             medianprops={"color": "k"},
         )
         for patch, i in zip(bp["boxes"], filled, strict=True):
             patch.set_facecolor((colors or {}).get(labels[i], _CYCLE[i % len(_CYCLE)]))
             patch.set_alpha(0.6)
-        if points or (points is None and max(d.size for d in data) <= 30):
+        if draw_points:
             rng = np.random.default_rng(0)
             for i in filled:
                 jitter = rng.uniform(-0.12, 0.12, data[i].size)
@@ -466,7 +487,7 @@ def plot_driving_stats(trials: pd.DataFrame, show_targets: bool = True, show_pap
         if paper_label in unique:  # after the subjects
             unique[paper_label] = unique.pop(paper_label)
         fig.legend(unique.values(), unique.keys(), loc="outside lower center", ncol=min(len(unique), 7))
-    fig.suptitle("Driving statistics per subject (mean ± SD over trials)")
+    fig.suptitle("Driving statistics per subject (mean ± SD over trials; dashed: small targets, solid: large)")
     return fig
 
 
@@ -580,12 +601,14 @@ def plot_cartesian_trajectories(run: Run, max_trials: int | None = None, every: 
     if ok.empty:
         for ax in axes:
             _empty(ax)
-    for ax, ylabel in zip(axes[:2], ("lateral offset |y| [cm]", "vertical offset |z| [cm]"), strict=True):
+    # Signed offsets towards the corner (mirrored, so every corner is the top left one): not absolute values.
+    labels = ("lateral offset y, mirrored [cm]", "vertical offset z, mirrored [cm]")
+    for ax, ylabel in zip(axes[:2], labels, strict=True):
         ax.set_xlabel("normalized perpendicular distance [-]")
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
-    axes[2].set_xlabel("lateral offset |y| [cm]")
-    axes[2].set_ylabel("vertical offset |z| [cm]")
+    axes[2].set_xlabel(labels[0])
+    axes[2].set_ylabel(labels[1])
     axes[2].set_aspect("equal", adjustable="datalim")
     axes[2].grid(True, alpha=0.3)
     axes[0].set_title("seen from above")
@@ -651,7 +674,7 @@ def plot_cv_boxes(
         squeeze=False,
         layout="constrained",
     )
-    colors = {m: _CYCLE[k % len(_CYCLE)] for k, m in enumerate(models)}
+    colors = _model_colors(models)
     if not cats:
         for ax, (metric, label) in zip(axes[0], metrics.items(), strict=True):
             _empty(ax, "no cross-validation results")
@@ -887,7 +910,12 @@ def plot_online_metrics(
             continue
         scaled = ok.assign(_value=pd.to_numeric(ok[column], errors="coerce").astype(float) * scale)
         groups = {c: scaled.loc[scaled.controller == c, "_value"].to_numpy() for c in controllers}
-        tests = paired_tests(scaled, units, "controller", "_value", alpha=alpha, order=controllers)
+        valued = [c for c in controllers if np.isfinite(groups[c]).any()]  # none for your own controller's R²
+        families = [
+            paired_tests(scaled, units, "controller", "_value", alpha=alpha, order=valued, pairs=family)
+            for family in controller_test_families(valued)
+        ]
+        tests = pd.concat([f for f in families if len(f)], ignore_index=True) if any(len(f) for f in families) else None
         box_panel(
             ax,
             groups,
@@ -900,9 +928,11 @@ def plot_online_metrics(
         )
     for k in range(len(metrics), nrow * ncol):
         axes[k // ncol, k % ncol].set_visible(False)
+    own = len(controller_test_families(controllers)) > 1
+    families_note = " over the paper's pairs and, apart, over those with your own controller" if own else ""
     fig.suptitle(
-        f"Per-trial metrics per controller ({len(ok)} trials; brackets: Wilcoxon paired by subject, corner "
-        f"and repetition, Bonferroni, α = {alpha:g})"
+        f"Per-trial metrics per controller ({len(ok)} trials; brackets: Wilcoxon paired by subject, corner, L_p, "
+        f"IoD and repetition, Bonferroni{families_note}, α = {alpha:g})"
     )
     return fig
 
@@ -1153,7 +1183,10 @@ def _plot_online_study(rows: Sequence[dict], x: np.ndarray, xlabel: str, log_x: 
         ax.set_xlabel(xlabel)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{title}: medians, bands from the 25th to the 75th percentile")
+    fig.suptitle(
+        f"{title}: pooled accuracy and R²; oscillation and effort as medians over the trials, with bands from the 25th "
+        "to the 75th percentile"
+    )
     return fig
 
 

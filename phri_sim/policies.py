@@ -108,10 +108,16 @@ class RuleBasedDetector(DampingPolicy):
     _levels: DampingLevels = field(default_factory=DampingLevels, init=False)
 
     def __post_init__(self) -> None:
-        for key in ("grip_threshold_n", "grip_hold_s", "driving_threshold_n"):
+        # Beyond these a trial never leaves Idle (no hand pushes 200 N) and runs at the wrong damping throughout.
+        for key, largest in (("grip_threshold_n", 200.0), ("grip_hold_s", 5.0), ("driving_threshold_n", 200.0)):
             value = getattr(self, key)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ConfigError(f"{key}={value!r} must be positive")
+            if not (math.isfinite(value) and 0.0 < value <= largest):
+                raise ConfigError(f"{key}={value!r} must be in (0, {largest:g}]")
+        if self.grip_threshold_n > self.driving_threshold_n:
+            raise ConfigError(
+                f"grip_threshold_n={self.grip_threshold_n!r} must not exceed driving_threshold_n="
+                f"{self.driving_threshold_n!r} (a push that starts Driving is a grip too)"
+            )
 
     def reset(self, levels: DampingLevels) -> float:
         self._levels = levels

@@ -239,6 +239,13 @@ def render_report(summary: dict) -> str:
     name = summary.get("experiment", "?")
     quick = " (quick)" if summary.get("quick") else ""
     out = [f"# phri_sim: Experiment {name}{quick}", "", f"Seed {summary.get('seed', '?')}.", ""]
+    if quick:
+        out += [
+            "**A quick run: its figures are not results.** It checks that every stage runs, on a few trials and with",
+            "models trained for a few epochs on few windows; they miss the targets, and with a handful of pairs per",
+            "controller no paired test can reach significance. The full runs' results are in the README.",
+            "",
+        ]
     if "collection" in summary:
         out += _collection_md(summary["collection"])
     for key in ("cross_validation", "online"):

@@ -28,11 +28,12 @@ duration in seconds). Its entities:
     :class:`rerun.Arrows3D` of the measured hand force F_h at the ``grip`` site and the environment force F_env at
     the ``tip`` site, scaled by ``force_scale_m_per_n`` (5 mm per N by default).
 ``trials/<id>/signals/...``
-    :class:`rerun.Scalars` at the full control rate. Vectors, as four series (x, y, z, norm): ``fh``,
-    ``fh_applied``, ``fenv``, ``fint`` [N], ``v``, ``vref`` [m/s] and ``tip`` [m] (x, y, z only). Scalars: ``speed``
-    [m/s], ``b`` [Ns/m], ``depth`` [m], ``contact``, ``phase`` (0 Idle, 1 Tool-Attachment, 2 Driving, 3 Contact),
-    ``tau`` [s] and ``lam`` (NaN, a gap in the plot, outside Driving), and ``phase_pred``, ``progress_est`` when the
-    signals have them. A signal whose columns are missing is left out.
+    :class:`rerun.Scalars` at the full control rate. Vectors, as four series named after the signal (``fh_x``,
+    ``fh_y``, ``fh_z``, ``|fh|``): ``fh``, ``fh_applied``, ``fenv``, ``fint`` [N], ``v``, ``vref`` [m/s] and ``tip``
+    [m] (x, y, z only). Scalars: ``speed`` [m/s], ``b`` [Ns/m], ``depth_mm`` [mm], ``contact`` (0 or 1), ``phase`` (0
+    Idle, 1 Tool-Attachment, 2 Driving, 3 Contact), ``tau`` and ``lam`` [-] (normalized time and path of Driving, NaN,
+    a gap in the plot, outside it), and ``phase_pred``, ``progress_est`` [-] when the signals have them. A signal
+    whose columns are missing is left out.
 
 The scene frames are the first rows at or after the points of a regular grid at ``scene_rate_hz`` (50 Hz by default),
 plus the last row.
@@ -70,7 +71,14 @@ if TYPE_CHECKING:
     import pandas as pd
     import rerun
 
-__all__ = ["PHASE_NAMES", "check_recording_possible", "log_trial", "trial_entity_path", "write_recording"]
+__all__ = [
+    "PHASE_NAMES",
+    "check_recording_path",
+    "check_recording_possible",
+    "log_trial",
+    "trial_entity_path",
+    "write_recording",
+]
 
 PHASE_NAMES: dict[int, str] = {0: "Idle", 1: "Tool-Attachment", 2: "Driving", 3: "Contact"}
 """The phases of a trial, by the integer code of the ``phase`` column."""
@@ -90,7 +98,7 @@ _VECTOR_SIGNALS: tuple[tuple[str, tuple[str, str, str], bool], ...] = (
     ("vref", ("vref_x", "vref_y", "vref_z"), True),
     ("tip", ("x", "y", "z"), False),
 )
-_SCALAR_SIGNALS = ("b", "depth", "contact", "phase", "tau", "lam", "phase_pred", "progress_est")
+_SCALAR_SIGNALS = ("b", "contact", "phase", "tau", "lam", "phase_pred", "progress_est")
 _AXIS_COLORS = np.array([[220, 50, 47, 255], [60, 160, 60, 255], [38, 110, 210, 255], [40, 40, 40, 255]], np.uint8)
 _HAND_COLOR = (255, 170, 0, 255)
 _ENV_COLOR = (200, 0, 200, 255)
@@ -119,6 +127,32 @@ def check_recording_possible() -> None:
     _rerun()
     if os.environ.get("RERUN", "").strip().lower() in _RERUN_OFF:
         raise ConfigError(f"Rerun logging is disabled in this process (RERUN={os.environ['RERUN']!r})")
+
+
+_RRD_MAGIC = b"RRF"  # the first bytes of a Rerun file (RRF2 since 0.16)
+
+
+def check_recording_path(path: str | Path) -> None:
+    """Refuse a recording path that :func:`write_recording` must not replace: one whose name does not end in
+    ``.rrd``, a folder, or an existing file that is not a Rerun recording (a run's ``trials.parquet`` given by
+    mistake would otherwise be overwritten).
+
+    Raises:
+        ConfigError: With what is wrong and what to give instead.
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".rrd":
+        raise ConfigError(f"{path}: a Rerun recording's name must end in .rrd, such as trials.rrd")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a folder; give a file name such as trials.rrd")
+    if path.exists():
+        try:
+            with path.open("rb") as f:
+                head = f.read(len(_RRD_MAGIC))
+        except OSError as exc:
+            raise ConfigError(f"{path}: exists and cannot be read ({exc.strerror or exc})") from None
+        if head != _RRD_MAGIC:
+            raise ConfigError(f"{path}: exists and is not a Rerun recording; it is not overwritten")
 
 
 def trial_entity_path(trial_id: str) -> str:
@@ -413,10 +447,11 @@ def log_trial(
         if not all(c in signals for c in cols):
             continue
         values = signals.loc[:, list(cols)].to_numpy(dtype=float)
-        names = ["x", "y", "z"]
+        # The signal's name in every series: fh, fenv and fint share one plot, whose legend must tell them apart.
+        names = [f"{name}_x", f"{name}_y", f"{name}_z"]
         if with_norm:
             values = np.column_stack([values, np.linalg.norm(values, axis=1)])
-            names.append("norm")
+            names.append(f"|{name}|")
         stream.log(
             f"{sig}/{name}",
             rr.SeriesLines(names=names, colors=_AXIS_COLORS[: len(names)], widths=[1.5] * len(names)),
@@ -427,6 +462,10 @@ def log_trial(
         speed = np.linalg.norm(signals.loc[:, ["vx", "vy", "vz"]].to_numpy(dtype=float), axis=1)
         stream.log(f"{sig}/speed", rr.SeriesLines(names=["speed"]), static=True)
         stream.send_columns(f"{sig}/speed", indexes=full_time, columns=rr.Scalars.columns(scalars=speed))
+    if "depth" in signals:  # in mm: in m its 0-4 mm would be a flat line beside anything else
+        stream.log(f"{sig}/depth_mm", rr.SeriesLines(names=["depth [mm]"]), static=True)
+        depth_mm = 1000.0 * signals["depth"].to_numpy(dtype=float)
+        stream.send_columns(f"{sig}/depth_mm", indexes=full_time, columns=rr.Scalars.columns(scalars=depth_mm))
     for name in _SCALAR_SIGNALS:
         if name in signals:
             values = signals[name].to_numpy(dtype=float)
@@ -446,12 +485,19 @@ def _blueprint(rr: Any, trial_paths: list[tuple[str, str]]) -> Any:
             rrb.TimeSeriesView(name="forces [N]", origin=sig, contents=[f"{sig}/fh", f"{sig}/fenv", f"{sig}/fint"]),
             rrb.TimeSeriesView(name="velocity [m/s]", origin=sig, contents=[f"{sig}/v", f"{sig}/vref", f"{sig}/speed"]),
             rrb.TimeSeriesView(
-                name="phase / progress",
+                name="subtask (0 Idle, 1 Tool-Attachment, 2 Driving, 3 Contact)",
                 origin=sig,
-                contents=[f"{sig}/{n}" for n in ("phase", "tau", "lam", "phase_pred", "progress_est")],
+                contents=[f"{sig}/phase", f"{sig}/phase_pred"],
+            ),
+            rrb.TimeSeriesView(
+                name="progress tau, lambda and the estimate [-]",
+                origin=sig,
+                contents=[f"{sig}/{n}" for n in ("tau", "lam", "progress_est")],
             ),
             rrb.TimeSeriesView(name="b [Ns/m]", origin=sig, contents=[f"{sig}/b"]),
-            rrb.TimeSeriesView(name="depth [m] / contact", origin=sig, contents=[f"{sig}/depth", f"{sig}/contact"]),
+            rrb.TimeSeriesView(
+                name="depth [mm] and contact (0 or 1)", origin=sig, contents=[f"{sig}/depth_mm", f"{sig}/contact"]
+            ),
         )
         scene = rrb.Vertical(
             rrb.Spatial3DView(name="scene", origin=f"/{root}/world"),
@@ -488,11 +534,13 @@ def write_recording(
 
     Raises:
         MissingDependencyError: Rerun is not installed.
-        ConfigError: Two trials share an id, :func:`log_trial` rejected one (a ValueError), or Rerun logging is
-            disabled in this process (the ``RERUN`` environment variable is off).
+        ConfigError: ``path`` is refused by :func:`check_recording_path`, two trials share an id,
+            :func:`log_trial` rejected one (a ValueError), or Rerun logging is disabled in this process (the
+            ``RERUN`` environment variable is off).
     """
     rr = _rerun()
     check_recording_possible()  # before a stream exists: a disabled one warns on every call
+    check_recording_path(path)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     # A fresh name beside the target (same file system, so os.replace is atomic); Rerun creates the file itself.

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from phri_sim._cli import OneLineParser, names_list
 from phri_sim.errors import ConfigError, DatasetError, PhriSimError
-from phri_sim.experiments import ExperimentDef, load_experiment
+from phri_sim.experiments import CONTROLLERS, ExperimentDef, load_experiment
 from phri_sim.parallel import BACKENDS, MAX_WORKERS_PER_CORE, default_workers
 from phri_sim.paths import experiments_dir, file_in_the_way
 from phri_sim.report import collection_summary, rewrite_report, update_summary
@@ -113,11 +113,19 @@ def _check_rerun_trials(args, experiments) -> None:
         raise PhriSimError(f"--rerun-trials: unknown trial ids {unknown}")
 
 
-def _check_rerun_path(path: Path) -> None:
+def _check_rerun_path(path: Path, recordings: list[Path]) -> None:
     """Refuse a recording path that cannot be written, before the collection (not after it): its folder is created
-    and a scratch file written and removed there."""
+    and a scratch file written and removed there; and each of the ``recordings`` it gives (one per experiment in the
+    quick chain) must be a ``.rrd`` name that is free or holds a recording (never a run's data file)."""
+    from phri_sim.rerun_log import check_recording_path
+
     if path.is_dir():
         raise PhriSimError(f"--rerun {path}: is a folder; give a file name such as trials.rrd")
+    for recording in recordings:
+        try:
+            check_recording_path(recording)
+        except ConfigError as exc:
+            raise PhriSimError(f"--rerun {exc}") from None
     blocking = file_in_the_way(path.parent)
     if blocking is not None:
         raise PhriSimError(f"--rerun {path}: {blocking} is a file, not a folder")
@@ -147,6 +155,8 @@ def _write_rerun(args, out: Path, experiment, folder: str, quick: bool) -> None:
     ids = args.rerun_ids
     if ids is None:
         ids = list(run.ok_trials.trial_id[: int(args.rerun_trials)])
+        if int(args.rerun_trials) > len(ids):
+            print(f"Rerun recording: {args.rerun_trials} trials asked, {len(ids)} completed; recording those")
     else:
         here = set(run.trials.trial_id)
         ids = [i for i in ids if i in here]  # in the quick chain, this experiment's ones
@@ -476,6 +486,13 @@ def main(argv: list[str] | None = None) -> int:
         definitions = [load_experiment(n) for n in names]
         definitions = [d.quick() for d in definitions] if quick else definitions
         for d in definitions:
+            own = [c for c in d.controllers if c not in CONTROLLERS]
+            if own:
+                raise PhriSimError(
+                    f"experiment {d.name}: controllers {own} are not among {', '.join(CONTROLLERS)}; a controller of "
+                    "your own runs from Python, with phri_sim.runner.collect and a policy factory that builds it "
+                    "(README, 'Your own controller')"
+                )
             if "rule" in d.controllers and set(d.controllers) & {"C2", "C3"}:
                 raise PhriSimError(
                     f"experiment {d.name}: controller 'rule' (Experiment A's hard-coded adaptation) cannot run "
@@ -491,7 +508,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.rerun is not None:
             from phri_sim.rerun_log import check_recording_possible
 
-            _check_rerun_path(Path(args.rerun))
+            _check_rerun_path(Path(args.rerun), [_rerun_path(args, n, quick) for n in names])
             check_recording_possible()  # the SDK installed and enabled: found out now, not after the collection
         # Each definition is read once, here; the stages get the parsed (and, for quick, reduced) experiment.
         if args.experiment == "quick":
@@ -509,6 +526,10 @@ def main(argv: list[str] | None = None) -> int:
             run_online(args, b, "B", True)
             run_online(args, c, "C", True)
             print(f"Reports: {', '.join(str(_default_out(n, True) / 'report.md') for n in 'ABC')}")
+            print(
+                "The quick chain checks that every stage runs; its figures are not results (few trials, models "
+                "trained for a few epochs). The full runs' results are in the README."
+            )
         elif online:  # B, C or a variant of them: the learned models online
             run_online(args, definitions[0], _folder(args.experiment), args.quick)
         elif definitions[0].name == "A":  # A, or a definition that keeps A's name: the offline stage as well

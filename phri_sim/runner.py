@@ -23,7 +23,7 @@ from phri_sim._version import __version__
 from phri_sim.data import atomic_write_json, atomic_write_parquet, read_json, read_trial_summary
 from phri_sim.driving_stats import driving_trial_stats
 from phri_sim.errors import DatasetError, PhriSimError
-from phri_sim.experiments import ExperimentDef, TrialSpec
+from phri_sim.experiments import CONTROLLERS, ExperimentDef, TrialSpec
 from phri_sim.parallel import imap_unordered, ray_session
 from phri_sim.paths import cannot_write_in, file_in_the_way
 from phri_sim.safety import SafetyLimits
@@ -57,8 +57,9 @@ class CollectionOptions:
         overwrite: Delete an existing run in the directory first.
         progress: Show a progress bar.
         safety: Override the protective-stop thresholds (None: the defaults).
-        policy_factory: Builds each trial's damping policy from its controller name (None: rule/C1 only). Must be
-            picklable; used by Experiments B and C for the learned controllers.
+        policy_factory: Builds each trial's damping policy from its spec, by its controller name (None: rule and
+            C1 only). Must be picklable; Experiments B and C use :class:`phri_sim.online.OnlinePolicyFactory`,
+            whose ``own`` also builds controllers of your own.
         online: The learned controllers' settings (the models' checksums, the update rate and latency), recorded in
             ``run.json`` so that ``--resume`` and ``--skip-existing`` refuse a run made with others (None: no
             learned controller).
@@ -327,6 +328,7 @@ def collect(
     missing = sorted({s.subject for s in specs} - set(subjects))
     if missing:
         raise PhriSimError(f"experiment {experiment.name} names unknown subjects: {', '.join(missing)}")
+    _check_own_controllers(experiment, specs, options)
     info = _run_info(experiment, specs, options, quick)
     # Nothing that can fail for a reason of its own may run after the old run is deleted: the folder, the backend,
     # the scene files and the loop's kernels are checked first.
@@ -336,6 +338,26 @@ def collect(
         warm_up(specs[0])  # this experiment's scene and kernels (not A's definition, which may be broken or gone)
         _prepare(out, info, options)
         return _collect_prepared(experiment, out, specs, subjects, info, options)
+
+
+def _check_own_controllers(experiment: ExperimentDef, specs: list[TrialSpec], options: CollectionOptions) -> None:
+    """A controller of the user's own needs a policy factory that builds it: checked on one trial of each, before
+    anything is deleted or run (not as a failed trial each, after the collection)."""
+    from phri_sim.policies import DampingPolicy
+
+    own = {s.controller: s for s in reversed(specs) if s.controller not in CONTROLLERS}
+    if own and options.policy_factory is None:
+        raise PhriSimError(
+            f"experiment {experiment.name}: controllers {sorted(own)} are your own: give CollectionOptions a "
+            "policy_factory that builds them (phri_sim.online.OnlinePolicyFactory(..., own={...}))"
+        )
+    for name, spec in sorted(own.items()):
+        policy = options.policy_factory(spec)
+        if not isinstance(policy, DampingPolicy):
+            raise PhriSimError(
+                f"experiment {experiment.name}: the policy factory gave {type(policy).__name__} for controller "
+                f"{name!r}, not a phri_sim.DampingPolicy"
+            )
 
 
 def _collect_prepared(

@@ -75,8 +75,9 @@ class SceneConditions:
             raise ConfigError(f"target_offset_m={self.target_offset_m} must be two finite values within ±0.12 m")
         if not (0.001 <= self.target_diameter_m <= 0.10):
             raise ConfigError(f"target_diameter_m={self.target_diameter_m} is outside [0.001, 0.10] m")
-        if self.timestep_s is not None and not (0.0 < self.timestep_s <= 0.002):
-            raise ConfigError(f"timestep_s={self.timestep_s} must be in (0, 0.002] s")
+        # Below 0.1 ms a trial would take hours (a 30 s trial at 1 us: 30 million physics steps).
+        if self.timestep_s is not None and not (1e-4 <= self.timestep_s <= 0.002):
+            raise ConfigError(f"timestep_s={self.timestep_s} must be in [0.0001, 0.002] s")
 
 
 def _one_line(exc: Exception) -> str:

@@ -43,13 +43,18 @@ PAIRWISE_COLUMNS: tuple[str, ...] = (
 )
 
 
-def pairwise_wilcoxon(values: pd.DataFrame, alpha: float = 0.001) -> pd.DataFrame:
+def pairwise_wilcoxon(
+    values: pd.DataFrame, alpha: float = 0.001, pairs: Sequence[tuple[Hashable, Hashable]] | None = None
+) -> pd.DataFrame:
     """Two-sided Wilcoxon signed-rank test between every pair of columns, Bonferroni corrected.
 
     Args:
         values: One column per group (model or controller), one row per paired unit (trial); numeric, NaN or ±inf
             where a value is missing.
         alpha: Family-wise significance level applied to the Bonferroni-corrected p-values.
+        pairs: The family of comparisons, as ``(a, b)`` column labels, tested in that order (None: every unordered
+            pair of columns). m, the Bonferroni factor, is the number of pairs tested: comparing a new group with
+            each old one as a family of its own leaves the old pairs' corrected p-values as they were.
 
     Returns:
         One row per unordered pair ``(a, b)`` of columns, in column order ((A, B), (A, C), (B, C), ...), with columns
@@ -59,7 +64,7 @@ def pairwise_wilcoxon(values: pd.DataFrame, alpha: float = 0.001) -> pd.DataFram
         differences a - b carry the larger rank sum, W+ > W-, so that a tends to exceed b; -1 where W+ < W-; 0 where
         they tie or there is no test; read a significant difference's direction from it, not from the two medians,
         which can tie or even point the other way), ``statistic`` (scipy's Wilcoxon statistic), ``p_value`` (two-sided),
-        ``p_bonferroni = min(1, p_value · m)`` with m the number of pairs, and ``significant``
+        ``p_bonferroni = min(1, p_value · m)`` with m the number of pairs tested, and ``significant``
         (``p_bonferroni < alpha``). When n < 2 or every paired difference is zero there is no test: ``p_value`` is 1.0,
         ``statistic`` NaN and ``direction`` 0.
     """
@@ -77,10 +82,25 @@ def pairwise_wilcoxon(values: pd.DataFrame, alpha: float = 0.001) -> pd.DataFram
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"values must be numeric: {exc}") from exc
 
-    pairs = list(itertools.combinations(range(values.shape[1]), 2))
-    n_pairs = len(pairs)
+    if pairs is None:
+        index_pairs = list(itertools.combinations(range(values.shape[1]), 2))
+    else:
+        columns = list(values.columns)
+        index_pairs = []
+        for pair in pairs:
+            if not (isinstance(pair, tuple | list) and len(pair) == 2) or pair[0] == pair[1]:
+                raise ConfigError(f"pairs must hold (a, b) pairs of two different columns, got {pair!r}")
+            unknown = [c for c in pair if c not in columns]
+            if unknown:
+                raise ConfigError(f"pairs name columns {unknown} that values does not have ({columns})")
+            index_pairs.append((columns.index(pair[0]), columns.index(pair[1])))
+        if not index_pairs:
+            raise ConfigError("pairs is empty: name at least one pair to test")
+        if len({frozenset(p) for p in index_pairs}) != len(index_pairs):
+            raise ConfigError("pairs names a pair twice")
+    n_pairs = len(index_pairs)
     rows = []
-    for i, j in pairs:
+    for i, j in index_pairs:
         both = np.isfinite(data[:, i]) & np.isfinite(data[:, j])
         xa, xb = data[both, i], data[both, j]
         diff = xa - xb

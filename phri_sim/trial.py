@@ -36,7 +36,9 @@ class TrialResult:
         spec: The trial.
         status: ``"ok"`` or ``"failed"``.
         error: Why it failed ("" if it did not).
-        summary: One row of ``trials.parquet``: identity, times, outcome and task metrics.
+        summary: The trial's identity, times, outcome and task metrics. A run's ``trials.parquet`` adds the Driving
+            statistics (average and peak speed, peak time, ...) of
+            :func:`phri_sim.driving_stats.driving_trial_stats` on the signals.
         signals: One row per control step: the testbed's signals, ``phase``, ``tau``, ``lam`` (and the online
             models' outputs for B and C).
     """
@@ -54,7 +56,9 @@ def default_policy(controller: str) -> DampingPolicy:
         return RuleBasedDetector()
     if controller == "C1":
         return FixedDamping(500.0)
-    raise ConfigError(f"controller {controller!r} needs trained models: use phri_sim.online")
+    if controller in ("C2", "C3"):
+        raise ConfigError(f"controller {controller!r} needs trained models: use phri_sim.online")
+    raise ConfigError(f"controller {controller!r} has no built-in policy: pass the policy that runs it")
 
 
 def run_trial(
@@ -76,6 +80,10 @@ def run_trial(
         protocol: Protocol timing and thresholds.
         max_duration_s: Stop after this much simulated time (a truncated trial is reported as failed); None runs
             to the end of the protocol.
+
+    Raises:
+        ConfigError: The policy returned a damping that is not a number in [1, 10000] Ns/m (a bug of the policy,
+            not a failed trial), or the controller has no built-in policy and none was given.
     """
     rng = np.random.default_rng(spec.seed)
     policy = policy if policy is not None else default_policy(spec.controller)

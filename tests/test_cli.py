@@ -175,6 +175,60 @@ def test_calibrate_caps_its_workers_as_run_experiment_does(no_calibration, capsy
     assert "--seed must be at least 0" in _usage_error(capsys, calibrate.main, ["--seed", "-1"])
 
 
+def test_calibrate_refuses_an_out_it_could_not_write_before_the_batch(no_calibration, tmp_path, capsys):
+    """These were found out only after the whole batch had run, and the batch was lost."""
+    a_file = tmp_path / "afile"
+    a_file.write_text("")
+    assert "afile is a file, not a folder" in _usage_error(capsys, calibrate.main, ["--out", str(a_file / "cal")])
+    read_only = tmp_path / "ro"
+    read_only.mkdir()
+    import tempfile
+
+    def refused(*args, dir=None, **kwargs):
+        raise OSError(30, "Read-only file system")
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(tempfile, "TemporaryFile", refused)
+        err = _usage_error(capsys, calibrate.main, ["--out", str(read_only / "cal")])
+    assert f"cannot write in {read_only} (Read-only file system)" in err
+    assert list(read_only.iterdir()) == []
+
+
+def test_calibrate_writes_all_its_files_or_none(tmp_path, monkeypatch):
+    """A write that fails half-way (a full disk) leaves no folder behind that would block the next try; one that
+    succeeds puts every file in place at once."""
+    import phri_sim.calibrate as cal
+
+    def some_then_full(result, folder):
+        (folder / "trials.parquet").write_bytes(b"written")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(cal, "_write_calibration_files", some_then_full)
+    out = tmp_path / "cal"
+    with pytest.raises(OSError, match="No space"):
+        cal.write_calibration(None, out)
+    assert list(tmp_path.iterdir()) == []
+
+    def every_file(result, folder):
+        return [path for path in (folder / "a.csv", folder / "b.png") if path.write_bytes(b"x")]
+
+    monkeypatch.setattr(cal, "_write_calibration_files", every_file)
+    out.mkdir()  # an empty folder is taken
+    assert cal.write_calibration(None, out) == [out / "a.csv", out / "b.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["a.csv", "b.png"]
+    assert [p.name for p in tmp_path.iterdir()] == ["cal"]
+
+
+def test_calibrate_says_so_when_every_trial_failed(monkeypatch):
+    import phri_sim.calibrate as cal
+    from phri_sim.errors import PhriSimError
+
+    failed = lambda job: ({"trial_id": job[0].trial_id, "error": "protective stop"}, None, None)  # noqa: E731
+    monkeypatch.setattr(cal, "_one", failed)
+    with pytest.raises(PhriSimError, match=r"all 32 calibration trials failed, e\.g\. A-S1-.*: protective stop"):
+        cal.calibrate(subjects=["S1"], workers=1, progress=False)
+
+
 # --------------------------------------------------------------------------------------------------------------------
 # figures
 
@@ -240,6 +294,20 @@ def test_figures_refuses_an_out_that_is_a_file(tmp_path, capsys):
         figures.main(["--c", str(tmp_path / "nothing"), "--out", str(existing / "sub")])
     assert exc.value.code == 2
     assert f"{existing} is a file, not a folder" in _error_line(capsys)
+
+
+def test_figures_refuses_a_read_only_out_in_one_line(tmp_path, capsys):
+    import tempfile
+
+    def refused(*args, dir=None, **kwargs):
+        raise OSError(30, "Read-only file system")
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(tempfile, "TemporaryFile", refused)
+        with pytest.raises(SystemExit) as exc:
+            figures.main(["--c", str(tmp_path / "nothing"), "--out", str(tmp_path)])
+    assert exc.value.code == 2
+    assert f"--out {tmp_path}: cannot write in it (Read-only file system)" in _error_line(capsys)
 
 
 def test_figures_skips_a_c_variant_that_is_not_an_online_run(tmp_path, capsys):
@@ -339,3 +407,36 @@ def test_bench_runs_its_physics_and_scripted_loops(capsys):
     assert bench.main(["--seconds", "0.2", "--repeats", "1", "--skip-online"]) == 0
     out = capsys.readouterr().out
     assert "real-time factor, scripted loop" in out
+
+
+def test_a_parquet_file_damaged_in_a_data_page_is_refused_not_loaded(tmp_path):
+    """Without page checksums a flipped byte inside a data page read back as other numbers, without a word."""
+    from phri_sim.data import read_signals
+    from phri_sim.errors import DatasetError
+
+    path = tmp_path / "s.parquet"
+    atomic_write_parquet(pd.DataFrame({"x": np.linspace(0.0, 1.0, 200_000)}), path)
+    raw = bytearray(path.read_bytes())
+    raw[len(raw) // 3] ^= 0xFF  # inside the column's pages (the footer is at the end)
+    path.write_bytes(bytes(raw))
+    with pytest.raises(DatasetError, match="cannot read signals"):
+        read_signals(path, columns=["x"])
+
+
+def test_a_phri_sim_data_that_is_not_a_folder_is_refused(monkeypatch, tmp_path):
+    """A typo in the variable ran on the checkout's subjects and experiments without a word."""
+    from phri_sim.errors import ConfigError
+    from phri_sim.paths import data_dir
+
+    monkeypatch.setenv("PHRI_SIM_DATA", str(tmp_path / "typo"))
+    with pytest.raises(ConfigError, match=r"PHRI_SIM_DATA=.*typo.* is not a folder"):
+        data_dir("operators")
+
+
+def test_a_json_file_nested_too_deep_is_a_dataset_error(tmp_path):
+    from phri_sim.data import read_json
+    from phri_sim.errors import DatasetError
+
+    (tmp_path / "summary.json").write_text("[" * 200_000)
+    with pytest.raises(DatasetError, match=r"summary\.json"):
+        read_json(tmp_path / "summary.json")

@@ -282,3 +282,56 @@ def test_the_longest_trial_id_allowed_names_its_signals_file(tmp_path):
     assert pd.read_parquet(tmp_path / f"{longest.trial_id}.parquet").equals(frame)
     with pytest.raises(ConfigError, match=f"{TRIAL_ID_MAX_CHARS + 1} characters"):
         replace(spec, subject="S" * (TRIAL_ID_MAX_CHARS - base + 1))
+
+
+def test_values_that_pass_a_sign_check_but_are_nonsense_are_refused():
+    """NaN passes ``x <= 0``: these returned NaN or inf, or built a detector that never leaves Idle."""
+    from phri_sim.admittance import zoh_coefficients
+    from phri_sim.policies import RuleBasedDetector
+
+    for lp, iod in ((float("nan"), 3.0), (float("inf"), 3.0), (0.16, float("nan"))):
+        with pytest.raises(ConfigError, match="finite and positive"):
+            target_diameter_m(lp, iod)
+    with pytest.raises(ConfigError, match="finite and positive"):
+        zoh_coefficients(float("nan"), 100.0, 0.002)
+    spec = load_experiment("B").trials(0)[0]
+    with pytest.raises(ConfigError, match="seed must be an integer"):
+        replace(spec, seed=2**70)  # the seed column is int64
+    for kwargs in ({"grip_threshold_n": 1e12}, {"grip_hold_s": 60.0}, {"grip_threshold_n": 8.0}):
+        with pytest.raises(ConfigError, match="grip"):
+            RuleBasedDetector(**kwargs)
+
+
+def test_a_definition_may_name_a_controller_of_its_own_but_run_experiment_refuses_it(tmp_path, capsys):
+    from phri_sim.run_experiment import main
+
+    own = replace(load_experiment("B"), controllers=("C1", "mine"))
+    assert [s.controller for s in own.trials(0)].count("mine") == 24
+    with pytest.raises(ConfigError, match="controllers must be"):
+        replace(load_experiment("B"), controllers=("C1", "my controller"))  # a space cannot be in a trial id
+    path = tmp_path / "B-mine.toml"
+    text = (
+        (experiments_dir() / "B.toml")
+        .read_text()
+        .replace('controllers = ["C1", "C2", "C3"]', 'controllers = ["C1", "mine"]')
+    )
+    path.write_text(text)
+    assert main([str(path), "--out", str(tmp_path / "out"), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controllers ['mine'] are not among rule, C1, C2, C3" in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def test_collect_refuses_a_controller_of_its_own_without_a_policy_that_builds_it(tmp_path):
+    from phri_sim.errors import PhriSimError
+    from phri_sim.online import OnlinePolicyFactory
+    from phri_sim.runner import CollectionOptions, collect
+
+    own = replace(load_experiment("B").quick(), controllers=("C1", "mine"))
+    with pytest.raises(PhriSimError, match=r"controllers \['mine'\] are your own"):
+        collect(own, tmp_path / "r", CollectionOptions())
+    with pytest.raises(PhriSimError, match="gave str for controller 'mine'"):
+        collect(own, tmp_path / "r", CollectionOptions(policy_factory=OnlinePolicyFactory("m", own={"mine": str})))
+    with pytest.raises(ConfigError, match="names of the built-in"):
+        OnlinePolicyFactory("m", own={"C3": str})
+    assert not (tmp_path / "r").exists()

@@ -205,6 +205,30 @@ def test_paired_tests_and_box_panel_bracket_the_different_pair(rng):
     plt.close(fig)
 
 
+def test_a_model_family_has_one_colour_in_the_tau_and_the_lambda_figures(rng):
+    """The tau and lambda CV figures sit one after the other in the docs: minimum jerk was purple in one and cyan in
+    the other when colours went by position."""
+    import matplotlib.colors as mcolors
+
+    def box_colours(task, models):
+        rows = [
+            {"task": task, "category": "subject", "fold": "S1", "trial_id": f"t{i}", "model": m, "metric": "r2",
+             "value": float(v)}
+            for i in range(6) for m, v in zip(models, rng.normal(size=len(models)), strict=True)
+        ]  # fmt: skip
+        fig = plotting.plot_cv_boxes(pd.DataFrame(rows), task, metrics={"r2": "R² [-]"})
+        patches = [p for p in fig.axes[0].patches if hasattr(p, "get_facecolor")]
+        colours = [mcolors.to_hex(p.get_facecolor(), keep_alpha=False) for p in patches]
+        plt.close(fig)
+        return dict(zip(models, colours, strict=True))
+
+    tau = box_colours("tau", ["LSTM-t", "CNN-t", "GPR-t", "DTW-t", "MJ-t"])
+    lam = box_colours("lambda", ["LSTM-x", "CNN-x", "GPR-x", "MJ-x"])
+    for family in ("LSTM", "CNN", "GPR", "MJ"):
+        assert tau[f"{family}-t"] == lam[f"{family}-x"], family
+    assert len(set(tau.values())) == 5
+
+
 def test_small_and_empty_groups_degrade_gracefully():
     df = pd.DataFrame({"trial_id": ["t1", "t1", "t2"], "model": ["X", "Y", "X"], "value": [1.0, np.nan, 2.0]})
     tests = plotting.paired_tests(df, "trial_id", "model", "value")

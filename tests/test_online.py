@@ -281,11 +281,22 @@ def test_numba_and_torch_backends_agree(sensitive_models_dir):
     np.testing.assert_allclose(estimates[0][driving], estimates[1][driving], rtol=0, atol=1e-5 * scale)
 
 
-def test_bad_online_config():
-    with pytest.raises(ConfigError):
-        OnlineConfig(adaptation_threshold=1.5)
-    with pytest.raises(ConfigError):
-        OnlineConfig(backend="tensorflow")
+@pytest.mark.parametrize(
+    ("kwargs", "says"),
+    [
+        ({"adaptation_threshold": 1.5}, "adaptation_threshold"),
+        ({"backend": "tensorflow"}, "backend"),
+        ({"update_every_steps": 1.5}, "whole number"),  # would run the models every 3 steps, without a word
+        ({"vote_steps": True}, "whole number"),
+        ({"max_steps": float("inf")}, "whole number"),
+        ({"max_steps": 10**12}, "max_steps"),  # 10 TiB of buffers
+        ({"fixed_damping_ns_per_m": float("nan")}, "fixed_damping_ns_per_m"),
+        ({"fixed_damping_ns_per_m": 0.0}, "fixed_damping_ns_per_m"),
+    ],
+)
+def test_bad_online_config(kwargs, says):
+    with pytest.raises(ConfigError, match=says):
+        OnlineConfig(**kwargs)
 
 
 def test_missing_corrupt_and_mismatched_models(models_dir, tmp_path):

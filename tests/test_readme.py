@@ -44,6 +44,44 @@ def test_own_controller_example_runs_and_its_policy_drives_the_damping():
     assert np.isfinite([result.summary["effort_j"], result.summary["osc_peak"]]).all()
 
 
+def test_own_controller_run_example_sets_it_beside_b_and_leaves_b_as_it_was(quick_runs, monkeypatch):
+    """The README's run of an own controller beside C1, C2 and C3, in the folder the quick chain ran in: B's
+    trials come out those of runs/B-quick, and B's tests keep their p-values (a family of their own)."""
+    import sys
+    import types
+
+    import pandas as pd
+
+    from phri_sim.data import load_run
+    from phri_sim.online_report import online_section
+
+    monkeypatch.chdir(quick_runs["A"].parents[1])  # where runs/A-quick and runs/B-quick are
+    # A module the worker processes can find the example's class in (a script's __main__, in a user's hands).
+    module = types.ModuleType("readme_example_run")
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    namespace = module.__dict__
+    with contextlib.redirect_stdout(io.StringIO()):
+        exec(compile(_example("own-controller"), "README.md", "exec"), namespace)
+        exec(compile(_example("own-controller-run"), "README.md", "exec"), namespace)
+    mine, quick = load_run("runs/B-mine"), load_run(quick_runs["B"])
+    assert sorted(mine.trials.controller.unique()) == ["C1", "C2", "C3", "mine"]
+    assert (mine.trials.status == "ok").all() and len(mine.trials) == len(quick.trials) * 4 // 3
+    # The built-in controllers' trials are B-quick's, to the bit.
+    columns = ["trial_id", "seed", "effort_j", "osc_peak", "t_c", "online_accuracy"]
+    built_in = mine.trials[mine.trials.controller != "mine"].sort_values("trial_id")[columns].reset_index(drop=True)
+    pd.testing.assert_frame_equal(built_in, quick.trials.sort_values("trial_id")[columns].reset_index(drop=True))
+    # The damping followed the example's own law under "mine" (b_low while moving fast, b_high once slow).
+    b = pd.concat(mine.signals(i, columns=["b"]) for i in mine.trials.trial_id[mine.trials.controller == "mine"]).b
+    assert {100.0, 500.0} <= set(b.round(6))
+    section, reference = namespace["section"], online_section(quick, "B")
+    tests = pd.DataFrame(section["tests"])
+    paper = tests[~((tests.a == "mine") | (tests.b == "mine"))].reset_index(drop=True)
+    pd.testing.assert_frame_equal(paper, pd.DataFrame(reference["tests"]))
+    own = tests[tests.a == "mine"]
+    assert set(own.b) == {"C1", "C2", "C3"} and set(own.metric) == {"fh_avg_n", "v_avg_mps", "effort_j", "osc_peak"}
+    assert "| mine | - | - |" in section["markdown"]
+
+
 def _links(path: Path) -> list[tuple[str, str]]:
     """The relative targets of ``path``'s Markdown links and images, with their anchors ("" where none)."""
     targets = re.findall(r"\]\(([^)\s]+)\)", path.read_text())

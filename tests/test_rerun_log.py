@@ -101,7 +101,7 @@ def test_entities_of_both_trials(recording) -> None:
         expected += [f"{root}/world/link1/capsules", f"{root}/world/link6/ellipsoids"]
         expected += [f"{root}/world/motor/cylinders", f"{root}/world/workpiece/boxes"]
         expected += [f"{root}/signals/{s}" for s in ("fh", "fh_applied", "fenv", "fint", "v", "vref", "speed")]
-        expected += [f"{root}/signals/{s}" for s in ("b", "depth", "contact", "phase", "tau", "lam")]
+        expected += [f"{root}/signals/{s}" for s in ("b", "depth_mm", "contact", "phase", "tau", "lam")]
         missing = sorted(set(expected) - set(entities))
         assert not missing, f"missing entities: {missing}"
         # Bodies that move are on the timeline; link0 (welded to the world) is static.
@@ -163,17 +163,56 @@ def test_values_round_trip(recording) -> None:
     np.testing.assert_allclose(arrows["Arrows3D:origins"][-1][0], grip, atol=1e-6)
 
 
+def test_series_are_named_after_their_signal_and_depth_is_in_mm(recording) -> None:
+    """fh, fenv and fint share one plot: a legend of x, y, z, norm three times over would not tell them apart."""
+    import rerun.chunk as rc
+
+    path, trials = recording
+    names = {}
+    for chunk in rc.RrdReader(path).stream().filter(is_static=True):
+        batch = chunk.to_record_batch()
+        if "SeriesLines:names" in batch.schema.names and chunk.entity_path.startswith("/trials/A_s01_t01/signals/"):
+            names[chunk.entity_path.rsplit("/", 1)[1]] = batch.column("SeriesLines:names").to_pylist()[0]
+    assert names["fh"] == ["fh_x", "fh_y", "fh_z", "|fh|"]
+    assert names["fenv"] == ["fenv_x", "fenv_y", "fenv_z", "|fenv|"]
+    assert names["tip"] == ["tip_x", "tip_y", "tip_z"]
+    assert names["depth_mm"] == ["depth [mm]"]
+    _, temporal = _read(path)
+    depth_mm = [v[0] for v in temporal["/trials/A_s01_t01/signals/depth_mm"][1]["Scalars:scalars"]]
+    signals = trials["A_s01_t01"][1]
+    np.testing.assert_allclose(depth_mm, 1000.0 * signals["depth"].to_numpy(), rtol=1e-9)
+
+
+@pytest.mark.parametrize(("name", "content"), [("trials.parquet", b"PAR1data"), ("notes.rrd", b"my notes")])
+def test_an_existing_file_that_is_not_a_recording_is_refused_and_kept(rr, trial_signals, tmp_path, name, content):
+    """``--rerun runs/C/trials.parquet`` (a slip of the keyboard) once replaced a run's trial table."""
+    from phri_sim.errors import ConfigError
+    from phri_sim.rerun_log import write_recording
+
+    target = tmp_path / name
+    target.write_bytes(content)
+    with pytest.raises(ConfigError, match=r"\.rrd|not a Rerun recording"):
+        write_recording(target, [("x", CONDITIONS, trial_signals.iloc[:50])])
+    assert target.read_bytes() == content
+    assert [p.name for p in tmp_path.iterdir()] == [name]
+    # A recording of before is replaced, as asked.
+    old = write_recording(tmp_path / "old.rrd", [("x", CONDITIONS, trial_signals.iloc[:20])])
+    size = old.stat().st_size
+    write_recording(old, [("x", CONDITIONS, trial_signals.iloc[:200])])
+    assert old.stat().st_size > size
+
+
 def test_failed_write_leaves_nothing(rr, trial_signals: pd.DataFrame, tmp_path: Path) -> None:
     from phri_sim.rerun_log import write_recording
 
     target = tmp_path / "out.rrd"
-    target.write_bytes(b"previous")
+    target.write_bytes(b"RRF2, a recording of before")
     bad = trial_signals.drop(columns=["q3"])
     with pytest.raises(ValueError, match="q3"):
         write_recording(target, [("ok", CONDITIONS, trial_signals.iloc[:50]), ("bad", CONDITIONS, bad)])
     with pytest.raises(ValueError, match="duplicate"):
         write_recording(target, [("x", CONDITIONS, trial_signals.iloc[:50])] * 2)
-    assert target.read_bytes() == b"previous"
+    assert target.read_bytes() == b"RRF2, a recording of before"
     assert [p.name for p in tmp_path.iterdir()] == ["out.rrd"]
 
 

@@ -400,6 +400,26 @@ def test_a_rerun_path_that_cannot_be_written_is_refused_first(definition, tmp_pa
     assert not (tmp_path / "r").exists()
 
 
+def test_a_rerun_path_onto_a_runs_data_or_without_rrd_is_refused_first(definition, reference, tmp_path, capsys):
+    """``--rerun runs/X/trials.parquet`` used to replace the run's trial table with a recording."""
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(reference, copy)
+    before = _files(copy)
+    for target, says in ((copy / "trials.parquet", ".rrd"), (tmp_path / "trials", ".rrd")):
+        code = main([str(definition), "--out", str(copy), "--skip-existing", "--rerun", str(target), "--no-progress"])
+        assert code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and f"--rerun {target}: a Rerun recording's name must end in {says}" in err[0], err
+    notes = tmp_path / "notes.rrd"
+    notes.write_bytes(b"not a recording")
+    code = main([str(definition), "--out", str(copy), "--skip-existing", "--rerun", str(notes), "--no-progress"])
+    assert code == 2
+    assert "exists and is not a Rerun recording" in capsys.readouterr().err
+    assert _files(copy) == before and notes.read_bytes() == b"not a recording"
+
+
 def test_an_out_folder_that_cannot_be_created_is_one_line(definition, capsys):
     assert main([str(definition), "--out", "/proc/phri-sim-run", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -73,6 +73,34 @@ def test_bonferroni_factor_and_pair_order(rng):
         assert row.significant == (min(1.0, 3 * reference.pvalue) < 0.05)
 
 
+def test_a_family_of_named_pairs_is_corrected_over_its_own_size(rng):
+    """A new group compared with each old one as a family of its own: the old pairs' p-values stay as they were."""
+    a = rng.normal(0.0, 1.0, 25)
+    cols = {"C1": a, "C2": a + rng.normal(0.4, 1.0, 25), "C3": a + rng.normal(0.1, 1.0, 25)}
+    values = pd.DataFrame({**cols, "mine": a + rng.normal(0.8, 1.0, 25)})
+    paper = pairwise_wilcoxon(values[["C1", "C2", "C3"]], alpha=0.05)
+    same = pairwise_wilcoxon(values, alpha=0.05, pairs=[("C1", "C2"), ("C1", "C3"), ("C2", "C3")])
+    pd.testing.assert_frame_equal(paper, same)
+    own = pairwise_wilcoxon(values, alpha=0.05, pairs=[("mine", "C1"), ("mine", "C2"), ("mine", "C3")])
+    assert list(zip(own.a, own.b, strict=True)) == [("mine", "C1"), ("mine", "C2"), ("mine", "C3")]
+    for row in own.itertuples():
+        reference = stats.wilcoxon(values[row.a], values[row.b])
+        assert row.p_bonferroni == pytest.approx(min(1.0, 3 * reference.pvalue), rel=1e-12)
+    # All six pairs at once: m = 6 doubles every corrected p-value below the cap.
+    every = pairwise_wilcoxon(values, alpha=0.05)
+    first = every[(every.a == "C1") & (every.b == "C2")].iloc[0]
+    assert first.p_bonferroni == pytest.approx(min(1.0, 2 * paper.p_bonferroni.iloc[0]), rel=1e-12)
+    for bad, says in (
+        ([("C1", "C4")], "C4"),
+        ([("C1", "C1")], "two different"),
+        ([("C1", "C2"), ("C2", "C1")], "twice"),
+        ([], "empty"),
+        (["C1"], "pairs"),
+    ):
+        with pytest.raises(ConfigError, match=says):
+            pairwise_wilcoxon(values, pairs=bad)
+
+
 def _exact_two_sided_p(diff: np.ndarray) -> float:
     """The signed-rank test's exact two-sided p-value by enumerating every sign pattern (no ties, no zeros)."""
     ranks = np.argsort(np.argsort(np.abs(diff))) + 1.0

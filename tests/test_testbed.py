@@ -355,3 +355,10 @@ def test_every_corner_of_the_largest_square_is_reached_at_the_largest_distance(c
             break
     assert sim.tip_position[0] - sim.workpiece_surface_x >= 0.004
     assert testbed.stop_reason == StopReason.NONE
+
+
+@pytest.mark.parametrize("timestep_s", [1e-6, 0.0, 0.003, float("nan")])
+def test_a_physics_timestep_out_of_range_is_refused(timestep_s):
+    """1 us was accepted: one 2 ms control step took 0.4 s, a 30 s trial close to two hours."""
+    with pytest.raises(ConfigError, match="timestep_s"):
+        SceneConditions(timestep_s=timestep_s)

@@ -347,6 +347,10 @@ def load_population(path: str | Path | None = None) -> Population:
         if not isinstance(spec.get("log", False), bool):
             raise ConfigError(f"{source}: parameter {key!r}: log must be true or false, not {spec['log']!r}")
         if spec.get("log", False):
+            if mean[key] <= 0:  # the draw is exp(normal(log mean, sd))
+                raise ConfigError(
+                    f"{source}: parameter {key!r}: log-normal, so its mean must be positive, not {mean[key]:g}"
+                )
             log.add(key)
     return Population(mean=mean, sd=sd, log=frozenset(log), lo=lo, hi=hi)
 
