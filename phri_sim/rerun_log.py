@@ -57,7 +57,7 @@ import contextlib
 import dataclasses
 import os
 import uuid
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -305,9 +305,43 @@ def _replay_kinematics(
 
 
 # -- text -------------------------------------------------------------------------------------------------------
-def _info_markdown(trial_id: str, conditions: SceneConditions, signals: pd.DataFrame, model: mujoco.MjModel) -> str:
+_SUMMARY_FACTS = (  # key, label, unit, format, scale
+    ("subject", "subject", "", None, None),
+    ("controller", "controller", "", None, None),
+    ("status", "status", "", None, None),
+    ("error", "why it failed", "", None, None),
+    ("t_d", "Driving from", " s", ".3f", 1.0),
+    ("t_c", "Contact from", " s", ".3f", 1.0),
+    ("t_adapt", "C3 adapted at", " s", ".3f", 1.0),
+    ("effort_j", "effort in Driving (eq. 8)", " J", ".3f", 1.0),
+    ("fh_avg_n", "average hand force in Driving (eq. 6)", " N", ".2f", 1.0),
+    ("osc_peak", "oscillation peak at Contact", " mm/s", ".2f", 1000.0),
+    ("online_accuracy", "online subtask accuracy", "", ".3f", 1.0),
+    ("estimator_r2", "estimator R^2", "", ".3f", 1.0),
+)
+
+
+def _summary_lines(summary: Mapping[str, Any]) -> list[str]:
+    lines = []
+    for key, label, unit, fmt, scale in _SUMMARY_FACTS:
+        value = summary.get(key)
+        if fmt is None:
+            if isinstance(value, str) and value:  # an ok trial's error is None, or NaN in a table
+                lines.append(f"- **{label}**: {value}{unit}")
+        elif isinstance(value, int | float | np.floating | np.integer) and np.isfinite(value):
+            lines.append(f"- **{label}**: {format(scale * float(value), fmt)}{unit}")
+    return ["", "## Trial", "", *lines] if lines else []
+
+
+def _info_markdown(
+    trial_id: str,
+    conditions: SceneConditions,
+    signals: pd.DataFrame,
+    model: mujoco.MjModel,
+    summary: Mapping[str, Any] | None = None,
+) -> str:
     t = signals["t"].to_numpy(float)
-    lines = [f"# Trial `{trial_id}`", "", "## Scene conditions", ""]
+    lines = [f"# Trial `{trial_id}`", *(_summary_lines(summary) if summary else []), "", "## Scene conditions", ""]
     for key, value in dataclasses.asdict(conditions).items():
         lines.append(f"- **{key}**: {value}")
     lines.append(f"- physics timestep: {model.opt.timestep * 1e3:g} ms")
@@ -352,6 +386,7 @@ def log_trial(
     conditions: SceneConditions,
     signals: pd.DataFrame,
     *,
+    summary: Mapping[str, Any] | None = None,
     scene_rate_hz: float = 50.0,
     force_scale_m_per_n: float = 0.005,
 ) -> None:
@@ -364,6 +399,8 @@ def log_trial(
         signals: The trial's signals, one row per control step: at least ``t`` and ``q1..q7``; the columns of
             :data:`phri_sim.testbed.SIGNAL_COLUMNS` and ``phase``, ``tau``, ``lam``, ``phase_pred``,
             ``progress_est`` are logged when present.
+        summary: The trial's row of ``trials.parquet`` (or :attr:`phri_sim.trial.TrialResult.summary`), for the
+            info panel: subject, controller, outcome, times and task metrics (None: the scene and signals only).
         scene_rate_hz: Rate of the 3D scene frames (body poses, tip trail, force arrows) in [Hz].
         force_scale_m_per_n: Length of the force arrows per newton in [m/N].
 
@@ -392,7 +429,9 @@ def log_trial(
     # Static: the trial's description, the world frame and the geometry.
     stream.log(
         f"{root}/info",
-        rr.TextDocument(_info_markdown(trial_id, conditions, signals, model), media_type=rr.MediaType.MARKDOWN),
+        rr.TextDocument(
+            _info_markdown(trial_id, conditions, signals, model, summary), media_type=rr.MediaType.MARKDOWN
+        ),
         static=True,
     )
     stream.log(world, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -512,7 +551,7 @@ def _blueprint(rr: Any, trial_paths: list[tuple[str, str]]) -> Any:
 
 def write_recording(
     path: str | Path,
-    trials: Iterable[tuple[str, SceneConditions, pd.DataFrame]],
+    trials: Iterable[tuple[str, SceneConditions, pd.DataFrame] | tuple[str, SceneConditions, pd.DataFrame, Mapping]],
     *,
     application_id: str = "phri_sim",
     **log_kwargs: Any,
@@ -524,8 +563,8 @@ def write_recording(
 
     Args:
         path: The ``.rrd`` file to write (its folder is created if missing).
-        trials: ``(trial_id, conditions, signals)`` for each trial, logged with :func:`log_trial`. Trial ids must be
-            unique.
+        trials: ``(trial_id, conditions, signals)`` or ``(trial_id, conditions, signals, summary)`` for each trial,
+            logged with :func:`log_trial` (the summary goes to its info panel). Trial ids must be unique.
         application_id: Rerun application id of the recording (the viewer groups recordings and blueprints by it).
         **log_kwargs: Passed to :func:`log_trial` (``scene_rate_hz``, ``force_scale_m_per_n``).
 
@@ -551,11 +590,11 @@ def write_recording(
     try:
         stream.save(tmp)
         seen: list[tuple[str, str]] = []
-        for trial_id, conditions, signals in trials:
+        for trial_id, conditions, signals, *summary in trials:
             root = trial_entity_path(trial_id)
             if any(root == r for _, r in seen):
                 raise ConfigError(f"duplicate trial id {trial_id!r}")
-            log_trial(stream, trial_id, conditions, signals, **log_kwargs)
+            log_trial(stream, trial_id, conditions, signals, summary=summary[0] if summary else None, **log_kwargs)
             seen.append((str(trial_id), root))
         stream.send_blueprint(_blueprint(rr, seen), make_active=False, make_default=True)
         stream.flush()

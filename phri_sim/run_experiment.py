@@ -168,7 +168,9 @@ def _write_rerun(args, out: Path, experiment, folder: str, quick: bool) -> None:
         return
     specs = {s.trial_id: s for s in experiment.trials(args.seed)}
     try:
-        path = write_recording(_rerun_path(args, folder, quick), ((i, specs[i].scene(), run.signals(i)) for i in ids))
+        rows = run.trials.set_index("trial_id", drop=False)
+        trials = ((i, specs[i].scene(), run.signals(i), rows.loc[i].to_dict()) for i in ids)
+        path = write_recording(_rerun_path(args, folder, quick), trials)
     except (OSError, RuntimeError, ConfigError) as exc:  # a full disk, the SDK failing, Rerun disabled (RERUN=off)
         raise PhriSimError(f"the Rerun recording was not written ({exc}); the run's data are kept") from None
     print(f"Rerun recording of {len(ids)} trials: {path} (open it with: rerun {path})")

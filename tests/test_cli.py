@@ -134,7 +134,7 @@ def test_python_m_subjects_prints_no_warning():
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert result.returncode == 0 and result.stderr == "", result.stderr
-    assert result.stdout.startswith("S1: plans")
+    assert result.stdout.splitlines()[1].startswith("S1 (Experiment A): plans")
 
 
 def test_subjects_sample_prints_toml_with_the_names(capsys):

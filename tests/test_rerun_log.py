@@ -273,3 +273,21 @@ def test_a_run_asked_for_a_disabled_recording_stops_before_it_starts(tmp_path: P
     assert out.returncode == 2, out.stdout + out.stderr
     assert out.stderr.strip().splitlines() == ["error: Rerun logging is disabled in this process (RERUN='off')"]
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_the_info_panel_gives_the_trials_summary(rr, trial_signals: pd.DataFrame, tmp_path: Path) -> None:
+    import rerun.chunk as rc
+
+    from phri_sim.rerun_log import write_recording
+
+    summary = {"subject": "S6", "controller": "C3", "status": "ok", "error": None, "osc_peak": 0.00231, "t_c": 1.8}
+    path = write_recording(tmp_path / "s.rrd", [("x", CONDITIONS, trial_signals.iloc[:50], summary)])
+    texts = [
+        chunk.to_record_batch().column("TextDocument:text").to_pylist()[0][0]
+        for chunk in rc.RrdReader(path).stream().filter(is_static=True)
+        if chunk.entity_path == "/trials/x/info"
+    ]
+    assert len(texts) == 1
+    for line in ("- **subject**: S6", "- **controller**: C3", "- **oscillation peak at Contact**: 2.31 mm/s"):
+        assert line in texts[0]
+    assert "why it failed" not in texts[0] and "Contact from**: 1.800 s" in texts[0]

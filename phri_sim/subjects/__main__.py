@@ -40,12 +40,24 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--names: names are letters, digits, _ and -, not {', '.join(map(repr, bad))}")
     try:
         if args.command == "list":
+            from phri_sim.experiments import load_experiment
+
+            used = {}  # which experiments each subject takes part in
+            for name in ("A", "B", "C"):
+                for subject in load_experiment(name).subjects:
+                    used.setdefault(subject, []).append(name)
+            print(
+                "The virtual subjects (operators/subjects.toml): the duration each plans for a 20 cm reach to a large "
+                "(IoD 3) and a small (IoD 5) target, and when its planned speed peaks, as a share of the primary "
+                "movement (before the slow final approach; the profile's skew, with its fall no steeper than its rise)."
+            )
             for s in load_subjects().values():
+                runs = used.get(s.name, [])
+                where = f"Experiment{'s' if len(runs) > 1 else ''} {' and '.join(runs)}" if runs else "no experiment"
+                peak = 100 * (s.profile_rise - 1) / (s.profile_rise + max(s.profile_decay, s.profile_rise) - 2)
                 print(
-                    f"{s.name}: plans {s.planned_duration_s(3, 0.2):.1f} s at IoD 3 and "
-                    f"{s.planned_duration_s(5, 0.2):.1f} s at IoD 5 (0.2 m); peak at "
-                    f"{100 * (s.profile_rise - 1) / (s.profile_rise + max(s.profile_decay, s.profile_rise) - 2):.0f} "
-                    "% of the primary at IoD 3 (b drawn no lower than a)"
+                    f"{s.name} ({where}): plans {s.planned_duration_s(3, 0.2):.1f} s (large) and "
+                    f"{s.planned_duration_s(5, 0.2):.1f} s (small); peak speed at {peak:.0f} % of the primary"
                 )
             return 0
         population = load_population()
