@@ -1037,7 +1037,7 @@ def plot_contact_oscillations(
             else:
                 _empty(ax_s, "Contact too short for a spectrogram")
             where = "" if edges == "inside" else f", {edges} extension at the ends"
-            ax_s.set_title(f"{ctrl}: spectrogram (Δf = 0.05 Hz{where})", fontsize=9)
+            ax_s.set_title(f"{ctrl}: spectrogram (1 s windows, bins 0.05 Hz apart{where})", fontsize=9)
         ax_v.set_ylabel("velocity v_x [mm/s]")
         ax_s.set_ylabel("frequency [Hz]")
         ax_v.grid(True, alpha=0.3)
