@@ -16,6 +16,8 @@ import math
 import numbers
 from dataclasses import dataclass
 
+import numpy as np
+
 from phri_sim.errors import ConfigError
 
 __all__ = ["DampingLevels", "DampingSchedule", "cubic_blend", "zoh_coefficients"]
@@ -68,7 +70,9 @@ def cubic_blend(s: float) -> float:
 
 
 def _is_damping(value) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool) and 1.0 <= value <= 10_000.0
+    if isinstance(value, np.ndarray) and value.ndim == 0:  # np.where(...) of scalars, say
+        value = value[()]
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_) and 1.0 <= value <= 10_000.0
 
 
 class DampingSchedule:

@@ -11,6 +11,7 @@ See ``operators/README.md`` for how the subjects' parameters were chosen with it
 from __future__ import annotations
 
 import io
+import numbers
 import os
 import shutil
 import sys
@@ -77,7 +78,7 @@ def calibrate(
         PhriSimError: Every trial failed.
     """
     for key, value, lo, hi in (("reps", reps, 1, 100), ("seed", seed, 0, 2**63 - 1)):
-        if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or not lo <= value <= hi:
             raise ConfigError(f"{key} must be an integer in [{lo}, {hi}], not {value!r}")
     if isinstance(subjects, str):  # "S1" would be read as the subjects S and 1
         raise ConfigError(f"subjects must be a list of names, such as [{subjects!r}], not a string")

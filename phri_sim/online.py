@@ -29,6 +29,7 @@ and pass the detected onset to one another at once; the damping law gets their o
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -83,7 +84,8 @@ class OnlineConfig:
     def __post_init__(self) -> None:
         for key in ("vote_steps", "update_every_steps", "latency_steps", "max_steps"):
             value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int):  # 1.5 steps would run the models every 3
+            # 1.5 steps would run the models every 3 steps, without a word
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
                 raise ConfigError(f"{key} must be a whole number of control steps, not {value!r}")
         if not (0.0 < self.adaptation_threshold <= 1.0):
             raise ConfigError("adaptation_threshold must be in (0, 1]")
@@ -139,9 +141,10 @@ class OnlinePolicyFactory:
 
     models_dir: str
     config: OnlineConfig = OnlineConfig()
-    own: Mapping[str, Callable[[], DampingPolicy]] = field(default_factory=dict)
+    own: Mapping[str, Callable[[], DampingPolicy]] = field(default_factory=dict, hash=False)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "own", dict(self.own))  # a copy of its own: checked once, not changed behind it
         clash = sorted(set(self.own) & {"rule", "C1", "C2", "C3"})
         if clash:
             raise ConfigError(f"own controllers may not take the names of the built-in ones: {clash}")

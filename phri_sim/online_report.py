@@ -271,13 +271,21 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     if ok.empty:
         md.append("No trial completed.")
         return {"markdown": "\n".join(md), **data}
+    # A run of controllers of your own only has none of the online models' columns: they read NaN.
+    for column in (*ONLINE_METRICS, "online_confusion", "estimator_coverage", "detector_us", "estimator_us"):
+        if column not in ok:
+            ok[column] = math.nan
+    for column, missing in (("t_adapt", math.nan), ("adapted_before_contact", False), ("adapt_lead_s", math.nan)):
+        if column not in ok:
+            ok[column] = missing
     # Each trial's signals are read once, for the timing metrics and the estimator's scored steps.
     signals = {trial_id: _report_signals(run, trial_id) for trial_id in ok.trial_id}
     timing = pd.DataFrame([_timing(signals[trial_id]) for trial_id in ok.trial_id], index=ok.index)
     ok[list(TIMING_METRICS)] = timing[list(TIMING_METRICS)]
     confusion = total_confusion(ok)
-    accuracy = float(np.trace(confusion) / confusion.sum())
-    f1 = weighted_f1_from_confusion(confusion)
+    detected = confusion.sum() > 0  # not in a run of controllers of your own only
+    accuracy = float(np.trace(confusion) / confusion.sum()) if detected else math.nan
+    f1 = weighted_f1_from_confusion(confusion) if detected else math.nan
     scored = {trial_id: _selected(frame) for trial_id, frame in signals.items()}
     pairs = {trial_id: (lam, est) for trial_id, (_, lam, est) in scored.items()}
     c3 = ok[ok.controller == "C3"]
@@ -327,13 +335,14 @@ def online_section(run: Run, experiment: str, update_every_steps: int = 1, laten
     failed = run.trials[run.trials.status != "ok"]
     md += [
         f"{len(ok)} of {len(run.trials)} trials completed"
-        + (f"; failed: {dict(failed.error.value_counts())}" if len(failed) else "")
+        + (f"; failed: { ({k: int(v) for k, v in failed.error.value_counts().items()}) }" if len(failed) else "")
         + ".",
         "",
         "| online | measured | paper |",
         "|---|---|---|",
-        f"| subtask accuracy (all steps, pooled) | {100 * accuracy:.2f} % | {_pct(paper.get('accuracy'))} |",
-        f"| subtask weighted F1 | {f1:.4f} | {_num(paper.get('weighted_f1'))} |",
+        f"| subtask accuracy (all steps, pooled) | {_cell(100 * accuracy, '.2f', ' %')} | "
+        f"{_pct(paper.get('accuracy'))} |",
+        f"| subtask weighted F1 | {_cell(f1, '.4f')} | {_num(paper.get('weighted_f1'))} |",
         f"| estimator RMSE (trajectory progress, Driving steps with an estimate, {data['estimator_trials']} "
         f"trials) | {pooled_rmse:.4f} | {_num(paper.get('rmse'))} |",
         f"| estimator R^2 ({data['estimator_trials']} trials) | {pooled_r2:.4f} | {_num(paper.get('r2'))} |",

@@ -929,7 +929,8 @@ def plot_online_metrics(
     for k in range(len(metrics), nrow * ncol):
         axes[k // ncol, k % ncol].set_visible(False)
     own = len(controller_test_families(controllers)) > 1
-    families_note = " over the paper's pairs and, apart, over those with your own controller" if own else ""
+    families_note = "\nover the paper's pairs, and as a family of their own over those with your own controllers"
+    families_note = families_note if own else ""
     fig.suptitle(
         f"Per-trial metrics per controller ({len(ok)} trials; brackets: Wilcoxon paired by subject, corner, L_p, "
         f"IoD and repetition, Bonferroni{families_note}, α = {alpha:g})"

@@ -466,7 +466,11 @@ def main(argv: list[str] | None = None) -> int:
         _parser().error("--address needs --backend ray")
     if not (1 <= args.update_every <= 500) or not (0 <= args.latency_steps <= 500):
         _parser().error("--update-every must be in [1, 500] and --latency-steps in [0, 500]")
-    known = sorted(p.stem for p in experiments_dir().glob("*.toml"))
+    try:
+        known = sorted(p.stem for p in experiments_dir().glob("*.toml"))
+    except PhriSimError as exc:  # PHRI_SIM_DATA naming no folder, say
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.experiment not in (*known, "quick") and not args.experiment.endswith(".toml"):
         _parser().error(
             f"unknown experiment {args.experiment!r}: expected {', '.join(known)}, quick or a .toml definition"

@@ -163,7 +163,7 @@ def _failed_summary(spec: TrialSpec, error: str) -> dict:
 
 
 def _run_info(experiment: ExperimentDef, specs: list[TrialSpec], options: CollectionOptions, quick: bool) -> dict:
-    return {
+    info = {
         "experiment": experiment.name,
         "quick": quick,
         "seed": options.seed,
@@ -173,9 +173,13 @@ def _run_info(experiment: ExperimentDef, specs: list[TrialSpec], options: Collec
         "online": options.online,
         "phri_sim_version": __version__,
     }
+    own = _own_controllers(experiment, specs, options)
+    if own:  # only then: the run.json of a run of the built-in controllers stays as it was
+        info["own_controllers"] = own
+    return info
 
 
-_SAME_RUN_KEYS = ("experiment", "quick", "seed", "trial_ids", "spindle", "online")
+_SAME_RUN_KEYS = ("experiment", "quick", "seed", "trial_ids", "spindle", "online", "own_controllers")
 """What must agree between a run in a folder and the one asked for, to resume or skip it."""
 
 _LATER_KEYS = ("online",)
@@ -226,7 +230,7 @@ def _refuse_another_run(out: Path, info: dict, advice: str) -> None:
     for key in _SAME_RUN_KEYS:
         if key in _LATER_KEYS and key not in previous:
             continue
-        if previous.get(key) != info[key]:
+        if previous.get(key) != info.get(key):
             raise DatasetError(
                 f"{out} holds a different run ({_difference(key, previous.get(key), info[key])}); {advice}, or "
                 "choose another --out"
@@ -328,8 +332,7 @@ def collect(
     missing = sorted({s.subject for s in specs} - set(subjects))
     if missing:
         raise PhriSimError(f"experiment {experiment.name} names unknown subjects: {', '.join(missing)}")
-    _check_own_controllers(experiment, specs, options)
-    info = _run_info(experiment, specs, options, quick)
+    info = _run_info(experiment, specs, options, quick)  # checks the controllers of your own, if any
     # Nothing that can fail for a reason of its own may run after the old run is deleted: the folder, the backend,
     # the scene files and the loop's kernels are checked first.
     _check_out(out, info, options)
@@ -340,17 +343,34 @@ def collect(
         return _collect_prepared(experiment, out, specs, subjects, info, options)
 
 
-def _check_own_controllers(experiment: ExperimentDef, specs: list[TrialSpec], options: CollectionOptions) -> None:
-    """A controller of the user's own needs a policy factory that builds it: checked on one trial of each, before
-    anything is deleted or run (not as a failed trial each, after the collection)."""
+def _own_controllers(experiment: ExperimentDef, specs: list[TrialSpec], options: CollectionOptions) -> dict:
+    """The controllers of the user's own and the classes of their policies (``{"mine": "module.Class"}``, recorded in
+    ``run.json``: a resume with another class under the same name is another run).
+
+    Checked on one trial of each, before anything is deleted or run (not as a failed trial each, or a worker that
+    cannot unpickle its job, after the collection started): a policy factory must build each, as a
+    :class:`~phri_sim.policies.DampingPolicy`, and must pickle (the worker processes receive it).
+    """
+    import pickle
+
     from phri_sim.policies import DampingPolicy
 
     own = {s.controller: s for s in reversed(specs) if s.controller not in CONTROLLERS}
-    if own and options.policy_factory is None:
+    if not own:
+        return {}
+    if options.policy_factory is None:
         raise PhriSimError(
             f"experiment {experiment.name}: controllers {sorted(own)} are your own: give CollectionOptions a "
             "policy_factory that builds them (phri_sim.online.OnlinePolicyFactory(..., own={...}))"
         )
+    try:
+        pickle.dumps(options.policy_factory)
+    except (pickle.PicklingError, TypeError, AttributeError) as exc:
+        raise PhriSimError(
+            f"experiment {experiment.name}: the policy factory cannot be sent to the worker processes ({exc}); "
+            "build your controllers with a module-level class or function, not a lambda or a local one"
+        ) from None
+    classes = {}
     for name, spec in sorted(own.items()):
         policy = options.policy_factory(spec)
         if not isinstance(policy, DampingPolicy):
@@ -358,6 +378,8 @@ def _check_own_controllers(experiment: ExperimentDef, specs: list[TrialSpec], op
                 f"experiment {experiment.name}: the policy factory gave {type(policy).__name__} for controller "
                 f"{name!r}, not a phri_sim.DampingPolicy"
             )
+        classes[name] = f"{type(policy).__module__}.{type(policy).__qualname__}"
+    return classes
 
 
 def _collect_prepared(

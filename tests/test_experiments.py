@@ -335,3 +335,51 @@ def test_collect_refuses_a_controller_of_its_own_without_a_policy_that_builds_it
     with pytest.raises(ConfigError, match="names of the built-in"):
         OnlinePolicyFactory("m", own={"C3": str})
     assert not (tmp_path / "r").exists()
+
+
+class _Slow(__import__("phri_sim").DampingPolicy):
+    """A module-level policy (picklable): b_high throughout."""
+
+    def reset(self, levels):
+        self.levels = levels
+        return levels.high_ns_per_m
+
+    def update(self, t, row, cues):
+        return self.levels.high_ns_per_m
+
+    @property
+    def expected_driving_damping(self):
+        return self.levels.high_ns_per_m
+
+
+class _Light(_Slow):
+    def update(self, t, row, cues):
+        return self.levels.low_ns_per_m
+
+
+def test_a_run_of_an_own_controller_records_its_class_and_is_reported_alone(tmp_path):
+    """A factory that does not pickle is refused before the folder is touched (it once emptied an old run); the
+    policy's class is in run.json, so a resume with another class under the same name is refused; a run of own
+    controllers only is reported (no online models' columns at all)."""
+    from phri_sim.data import load_run, read_json
+    from phri_sim.errors import PhriSimError
+    from phri_sim.online import OnlinePolicyFactory
+    from phri_sim.online_report import online_section
+    from phri_sim.runner import CollectionOptions, collect
+
+    tiny = replace(load_experiment("B"), subjects=("S6",), corners=("TL",), repetitions=1, controllers=("mine",))
+    out = tmp_path / "r"
+    local = OnlinePolicyFactory("unused", own={"mine": lambda: _Slow()})
+    with pytest.raises(PhriSimError, match="cannot be sent to the worker processes"):
+        collect(tiny, out, CollectionOptions(policy_factory=local, workers=2, progress=False))
+    assert not out.exists()
+    collect(
+        tiny, out, CollectionOptions(policy_factory=OnlinePolicyFactory("unused", own={"mine": _Slow}), progress=False)
+    )
+    assert read_json(out / "run.json")["own_controllers"] == {"mine": f"{__name__}._Slow"}
+    other = CollectionOptions(policy_factory=OnlinePolicyFactory("unused", own={"mine": _Light}), resume=True)
+    with pytest.raises(PhriSimError, match="own_controllers"):
+        collect(tiny, out, other)
+    section = online_section(load_run(out), "B")
+    assert "| subtask accuracy (all steps, pooled) | - |" in section["markdown"]  # no detector in the run
+    assert "trials whose damping had reached b_high" in section["markdown"] and "mine 1 of 1" in section["markdown"]

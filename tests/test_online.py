@@ -694,3 +694,21 @@ def test_quick_refuses_models_that_overwrite_would_delete_before_a_runs(stage, m
     assert len(err) == 1, err
     assert f"lies inside {stage}'s run runs/{stage}-quick, which --overwrite empties" in err[0]
     assert err[0].endswith("(its models/ included): copy the models elsewhere first")  # quick takes no --out
+
+
+def test_numpy_scalars_are_numbers_and_the_factory_keeps_its_own_copy():
+    """np.where(...) returns a 0-d array and np.int64 is a whole number: both were refused once."""
+    from phri_sim.admittance import DampingSchedule
+    from phri_sim.online import OnlinePolicyFactory
+    from phri_sim.policies import FixedDamping
+
+    schedule = DampingSchedule(100.0)
+    schedule.set_target(np.where(True, 500.0, 100.0), 0.0)
+    assert schedule.value(1.0) == 500.0
+    with pytest.raises(ConfigError, match="damping target"):
+        schedule.set_target(np.bool_(True), 0.0)
+    assert OnlineConfig(update_every_steps=np.int64(10)).update_every_steps == 10
+    own = {"mine": FixedDamping}
+    factory = OnlinePolicyFactory("m", own=own)
+    own["theirs"] = FixedDamping  # after the check: not taken
+    assert set(factory.own) == {"mine"} and hash(factory) == hash(OnlinePolicyFactory("m"))
