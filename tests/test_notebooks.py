@@ -279,7 +279,7 @@ def test_the_contact_spectrogram_draws_the_edges_asked_for(quick_runs):
     inside = plotting.plot_contact_oscillations(run)
     zeros = plotting.plot_contact_oscillations(run, edges="zeros")
     titles = [[ax.get_title() for ax in fig.axes if ax.get_title()] for fig in (inside, zeros)]
-    assert any(t.split(": ", 1)[1] == "spectrogram (Δf = 0.05 Hz)" for t in titles[0])
+    assert any(t.split(": ", 1)[1] == "spectrogram (1 s windows, bins 0.05 Hz apart)" for t in titles[0])
     assert any("zeros extension at the ends" in t for t in titles[1])
     # the velocity panels' titles give the peak of the spectrogram drawn: the stored metric only for "inside"
     peaks = [[t for t in ts if "oscillation peak" in t] for ts in titles]
