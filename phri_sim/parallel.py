@@ -155,8 +155,20 @@ def _die_with_parent() -> None:
 
 
 def _progress(total: int, desc: str, unit: str, enabled: bool) -> tqdm:
+    # Into a log file (make run > log) every redraw is a line: there, one every 30 s is enough to follow a long run.
+    try:
+        terminal = sys.stderr.isatty() or "ipykernel" in sys.modules  # a notebook's output redraws in place
+    except (AttributeError, ValueError):  # a stream without isatty, or a closed one
+        terminal = False
     return tqdm(
-        total=total, desc=desc, unit=unit, disable=not enabled, dynamic_ncols=True, file=sys.stderr, smoothing=0.1
+        total=total,
+        desc=desc,
+        unit=unit,
+        disable=not enabled,
+        dynamic_ncols=True,
+        file=sys.stderr,
+        smoothing=0.1,
+        mininterval=0.1 if terminal else 30.0,
     )
 
 

@@ -333,6 +333,7 @@ def collect(
     if missing:
         raise PhriSimError(f"experiment {experiment.name} names unknown subjects: {', '.join(missing)}")
     info = _run_info(experiment, specs, options, quick)  # checks the controllers of your own, if any
+    _try_own_controllers(experiment, specs, subjects, options)
     # Nothing that can fail for a reason of its own may run after the old run is deleted: the folder, the backend,
     # the scene files and the loop's kernels are checked first.
     _check_out(out, info, options)
@@ -380,6 +381,27 @@ def _own_controllers(experiment: ExperimentDef, specs: list[TrialSpec], options:
             )
         classes[name] = f"{type(policy).__module__}.{type(policy).__qualname__}"
     return classes
+
+
+_OWN_TRY_S = 0.5
+"""How long a controller of your own is tried on its first trial before the collection [s]."""
+
+
+def _try_own_controllers(
+    experiment: ExperimentDef, specs: list[TrialSpec], subjects: dict[str, SubjectParams], options: CollectionOptions
+) -> None:
+    """Run the first :data:`_OWN_TRY_S` of one trial of each controller of your own: a policy that raises, or returns
+    a damping that is not one, is refused now, not found as every one of its trials failed after the collection.
+    (That half second is the Idle phase: what the policy does later is not tried.)"""
+    own = {s.controller: s for s in reversed(specs) if s.controller not in CONTROLLERS}
+    for name, spec in sorted(own.items()):
+        try:
+            run_trial(spec, subjects[spec.subject], options.policy_factory(spec), max_duration_s=_OWN_TRY_S)
+        except Exception as exc:  # the user's code: whatever it raises
+            raise PhriSimError(
+                f"experiment {experiment.name}: controller {name!r} fails in the first {_OWN_TRY_S:g} s of trial "
+                f"{spec.trial_id}: {type(exc).__name__}: {exc}"
+            ) from None
 
 
 def _collect_prepared(

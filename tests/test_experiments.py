@@ -383,3 +383,20 @@ def test_a_run_of_an_own_controller_records_its_class_and_is_reported_alone(tmp_
     section = online_section(load_run(out), "B")
     assert "| subtask accuracy (all steps, pooled) | - |" in section["markdown"]  # no detector in the run
     assert "trials whose damping had reached b_high" in section["markdown"] and "mine 1 of 1" in section["markdown"]
+
+
+class _Broken(_Slow):
+    def update(self, t, row, cues):
+        return float("nan")
+
+
+def test_an_own_policy_that_fails_at_once_is_refused_before_the_collection(tmp_path):
+    from phri_sim.errors import PhriSimError
+    from phri_sim.online import OnlinePolicyFactory
+    from phri_sim.runner import CollectionOptions, collect
+
+    tiny = replace(load_experiment("B"), subjects=("S6",), corners=("TL",), repetitions=1, controllers=("mine",))
+    options = CollectionOptions(policy_factory=OnlinePolicyFactory("unused", own={"mine": _Broken}), progress=False)
+    with pytest.raises(PhriSimError, match=r"controller 'mine' fails in the first 0.5 s of trial .*damping target nan"):
+        collect(tiny, tmp_path / "r", options)
+    assert not (tmp_path / "r").exists()
