@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from phri_sim._checks import require_numbers
 from phri_sim.errors import ConfigError
 
 __all__ = ["DampingLevels", "DampingSchedule", "cubic_blend", "zoh_coefficients"]
@@ -32,6 +33,7 @@ class DampingLevels:
     high_ns_per_m: float = 500.0
 
     def __post_init__(self) -> None:
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         for name in ("low_ns_per_m", "med_ns_per_m", "high_ns_per_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 1.0 <= value <= 10_000.0):

@@ -29,6 +29,7 @@ from typing import Literal
 
 import numpy as np
 
+from phri_sim._checks import require_numbers
 from phri_sim.errors import ConfigError
 
 __all__ = ["MAX_SPEED_RPM", "SPINDLE_SWITCH_ON", "Spindle", "SpindleConfig"]
@@ -71,6 +72,7 @@ class SpindleConfig:
     switch_on: Literal["start", "grab", "go"] = "start"
 
     def __post_init__(self) -> None:
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         if self.switch_on not in SPINDLE_SWITCH_ON:
             raise ConfigError(f"spindle switch_on={self.switch_on!r} must be one of {tuple(SPINDLE_SWITCH_ON)}")
         if not (100.0 <= self.speed_rpm <= MAX_SPEED_RPM):

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from phri_sim._checks import require_numbers
 from phri_sim.errors import ConfigError
 
 __all__ = ["IKConfig", "dls_joint_velocity", "dls_reference", "orientation_error"]
@@ -41,6 +42,7 @@ class IKConfig:
     joint_limit_margin_rad: float = math.radians(2.0)
 
     def __post_init__(self) -> None:
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         if not (0.0 <= self.damping <= 1.0):
             raise ConfigError(f"IK damping {self.damping} must be in [0, 1]")
         if not (0.0 <= self.orientation_gain_per_s <= 200.0):

@@ -29,7 +29,6 @@ and pass the detected onset to one another at once; the damping law gets their o
 from __future__ import annotations
 
 import math
-import numbers
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -39,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from phri_sim._checks import require_numbers
 from phri_sim.admittance import DampingLevels
 from phri_sim.errors import ConfigError, ModelFileError
 from phri_sim.human import Cues
@@ -82,11 +82,7 @@ class OnlineConfig:
     always_estimate: bool = False
 
     def __post_init__(self) -> None:
-        for key in ("vote_steps", "update_every_steps", "latency_steps", "max_steps"):
-            value = getattr(self, key)
-            # 1.5 steps would run the models every 3 steps, without a word
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-                raise ConfigError(f"{key} must be a whole number of control steps, not {value!r}")
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         if not (0.0 < self.adaptation_threshold <= 1.0):
             raise ConfigError("adaptation_threshold must be in (0, 1]")
         if not (1.0 <= self.fixed_damping_ns_per_m <= 10_000.0):  # NaN fails too

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from phri_sim._checks import require_numbers
 from phri_sim.admittance import DampingLevels
 from phri_sim.errors import ConfigError
 from phri_sim.human import Cues
@@ -75,6 +76,7 @@ class FixedDamping(DampingPolicy):
     name: str = "C1"
 
     def __post_init__(self) -> None:
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         if not (1.0 <= self.damping_ns_per_m <= 10_000.0):
             raise ConfigError("damping_ns_per_m must be in [1, 10000] Ns/m")
 
@@ -108,6 +110,7 @@ class RuleBasedDetector(DampingPolicy):
     _levels: DampingLevels = field(default_factory=DampingLevels, init=False)
 
     def __post_init__(self) -> None:
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         # Beyond these a trial never leaves Idle (no hand pushes 200 N) and runs at the wrong damping throughout.
         for key, largest in (("grip_threshold_n", 200.0), ("grip_hold_s", 5.0), ("driving_threshold_n", 200.0)):
             value = getattr(self, key)

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from phri_sim._checks import require_numbers
 from phri_sim.errors import ConfigError
 from phri_sim.human import Cues
 
@@ -64,6 +65,7 @@ class ProtocolConfig:
     max_duration_s: float = 45.0
 
     def __post_init__(self) -> None:
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         if not (0.0 <= self.idle_min_s <= self.idle_max_s <= 30.0):
             raise ConfigError("need 0 <= idle_min_s <= idle_max_s <= 30 s")
         if not (0.5 <= self.hold_s <= 30.0):

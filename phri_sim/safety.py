@@ -10,6 +10,7 @@ import enum
 import math
 from dataclasses import dataclass
 
+from phri_sim._checks import require_numbers
 from phri_sim.errors import ConfigError
 
 __all__ = ["SafetyLimits", "StopReason"]
@@ -64,6 +65,7 @@ class SafetyLimits:
     max_joint_speed_factor: float = 1.2
 
     def __post_init__(self) -> None:
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         for name, lo, hi in (
             ("max_hand_force_n", 1.0, 2000.0),
             ("max_env_force_n", 1.0, 5000.0),

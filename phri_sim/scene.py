@@ -16,6 +16,7 @@ from typing import Literal
 import mujoco
 import numpy as np
 
+from phri_sim._checks import require_numbers
 from phri_sim.errors import ConfigError, ModelFileError
 from phri_sim.paths import assets_dir
 
@@ -65,6 +66,7 @@ class SceneConditions:
     timestep_s: float | None = None
 
     def __post_init__(self) -> None:
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         if self.workpiece not in _SCENE_FILES:
             raise ConfigError(f"unknown workpiece {self.workpiece!r}; expected one of {sorted(_SCENE_FILES)}")
         # 28 cm: every corner of the largest square (offsets of ±0.12 m) is reached and pushed to 4 mm; at 30 cm the

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from phri_sim._checks import require_numbers
 from phri_sim.errors import ConfigError
 
 __all__ = ["GRAVITY_M_PER_S2", "SensorConfig", "compensate_payload", "lowpass_alpha"]
@@ -54,6 +55,7 @@ class SensorConfig:
     tare_s: float = 0.1
 
     def __post_init__(self) -> None:
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         checks = {
             "noise_std_n": (0.0, 5.0),
             "offset_std_n": (0.0, 20.0),

@@ -25,6 +25,7 @@ import numba
 import numpy as np
 import pandas as pd
 
+from phri_sim._checks import require_numbers
 from phri_sim.admittance import DampingLevels, DampingSchedule
 from phri_sim.drilling import Spindle, SpindleConfig
 from phri_sim.errors import ConfigError
@@ -145,6 +146,7 @@ class TestbedConfig:
     __test__ = False  # not a pytest test class, despite the name
 
     def __post_init__(self) -> None:
+        require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         for key, kind in (
             ("scene", SceneConditions),
             ("damping", DampingLevels),

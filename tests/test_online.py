@@ -286,9 +286,9 @@ def test_numba_and_torch_backends_agree(sensitive_models_dir):
     [
         ({"adaptation_threshold": 1.5}, "adaptation_threshold"),
         ({"backend": "tensorflow"}, "backend"),
-        ({"update_every_steps": 1.5}, "whole number"),  # would run the models every 3 steps, without a word
-        ({"vote_steps": True}, "whole number"),
-        ({"max_steps": float("inf")}, "whole number"),
+        ({"update_every_steps": 1.5}, "must be an integer"),  # would run the models every 3 steps, without a word
+        ({"vote_steps": True}, "must be an integer"),
+        ({"max_steps": float("inf")}, "must be an integer"),
         ({"max_steps": 10**12}, "max_steps"),  # 10 TiB of buffers
         ({"fixed_damping_ns_per_m": float("nan")}, "fixed_damping_ns_per_m"),
         ({"fixed_damping_ns_per_m": 0.0}, "fixed_damping_ns_per_m"),

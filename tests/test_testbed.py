@@ -362,3 +362,38 @@ def test_a_physics_timestep_out_of_range_is_refused(timestep_s):
     """1 us was accepted: one 2 ms control step took 0.4 s, a 30 s trial close to two hours."""
     with pytest.raises(ConfigError, match="timestep_s"):
         SceneConditions(timestep_s=timestep_s)
+
+
+def _config_classes():
+    from phri_sim import (
+        DampingLevels,
+        FixedDamping,
+        IKConfig,
+        ProtocolConfig,
+        RuleBasedDetector,
+        SafetyLimits,
+        SceneConditions,
+        SensorConfig,
+        SpindleConfig,
+        TestbedConfig,
+    )
+    from phri_sim.online import OnlineConfig
+
+    return (DampingLevels, FixedDamping, IKConfig, ProtocolConfig, RuleBasedDetector, SafetyLimits, SceneConditions,
+            SensorConfig, SpindleConfig, TestbedConfig, OnlineConfig)  # fmt: skip
+
+
+@pytest.mark.parametrize("cls", _config_classes(), ids=lambda c: c.__name__)
+def test_every_numeric_field_of_the_public_configs_refuses_a_string_and_a_bool(cls):
+    """A string gave a TypeError from some comparison, and True passed as 1, in most of them."""
+    import dataclasses
+
+    cls()  # the defaults are valid
+    numeric = [
+        f for f in dataclasses.fields(cls) if f.init and f.type in ("float", "int", "float | None", "int | None")
+    ]
+    assert numeric
+    for f in numeric:
+        for bad in ("1", True):
+            with pytest.raises(ConfigError, match=f.name):
+                cls(**{f.name: bad})
