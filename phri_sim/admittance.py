@@ -21,7 +21,26 @@ import numpy as np
 from phri_sim._checks import require_numbers
 from phri_sim.errors import ConfigError
 
-__all__ = ["DampingLevels", "DampingSchedule", "cubic_blend", "zoh_coefficients"]
+__all__ = [
+    "DAMPING_RANGE_NS_PER_M",
+    "DampingLevels",
+    "DampingSchedule",
+    "cubic_blend",
+    "is_damping",
+    "zoh_coefficients",
+]
+
+DAMPING_RANGE_NS_PER_M = (1.0, 10_000.0)
+"""The dampings a level, a target or a fixed controller may take [Ns/m]."""
+
+
+def is_damping(value) -> bool:
+    """Whether ``value`` is a damping in :data:`DAMPING_RANGE_NS_PER_M`: a real number (a 0-d array counts, as
+    ``np.where`` returns; a bool, NaN or None does not)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    lo, hi = DAMPING_RANGE_NS_PER_M
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_) and lo <= value <= hi
 
 
 @dataclass(frozen=True)
@@ -36,7 +55,7 @@ class DampingLevels:
         require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         for name in ("low_ns_per_m", "med_ns_per_m", "high_ns_per_m"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and 1.0 <= value <= 10_000.0):
+            if not is_damping(value):
                 raise ConfigError(f"{name}={value} must be in [1, 10000] Ns/m")
         if not (self.low_ns_per_m <= self.med_ns_per_m <= self.high_ns_per_m):
             raise ConfigError(
@@ -71,12 +90,6 @@ def cubic_blend(s: float) -> float:
     return s * s * (3.0 - 2.0 * s)
 
 
-def _is_damping(value) -> bool:
-    if isinstance(value, np.ndarray) and value.ndim == 0:  # np.where(...) of scalars, say
-        value = value[()]
-    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_) and 1.0 <= value <= 10_000.0
-
-
 class DampingSchedule:
     """Damping b(t) that moves to each new target along the cubic over ``transition_s``.
 
@@ -89,7 +102,7 @@ class DampingSchedule:
     """
 
     def __init__(self, initial_ns_per_m: float, transition_s: float = 0.2) -> None:
-        if not _is_damping(initial_ns_per_m):  # DampingLevels' and FixedDamping's range; NaN and None fail too
+        if not is_damping(initial_ns_per_m):  # DampingLevels' and FixedDamping's range; NaN and None fail too
             raise ConfigError(f"initial damping {initial_ns_per_m!r} must be a number in [1, 10000] Ns/m")
         if not (0.0 <= transition_s <= 5.0):
             raise ConfigError(f"transition_s={transition_s} must be in [0, 5] s")
@@ -111,7 +124,7 @@ class DampingSchedule:
         """
         if target_ns_per_m == self._target:
             return
-        if not _is_damping(target_ns_per_m):  # DampingLevels' and FixedDamping's range; NaN and None fail too
+        if not is_damping(target_ns_per_m):  # DampingLevels' and FixedDamping's range; NaN and None fail too
             raise ConfigError(f"damping target {target_ns_per_m!r} must be a number in [1, 10000] Ns/m")
         self._start_value = self.value(t_s)
         self._target = float(target_ns_per_m)

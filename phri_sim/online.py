@@ -39,8 +39,9 @@ import numpy as np
 import torch
 
 from phri_sim._checks import require_numbers
-from phri_sim.admittance import DampingLevels
+from phri_sim.admittance import DampingLevels, is_damping
 from phri_sim.errors import ConfigError, ModelFileError
+from phri_sim.experiments import CONTROLLERS
 from phri_sim.human import Cues
 from phri_sim.learning.artifacts import LoadedModel, load_model
 from phri_sim.learning.fast_inference import fast_network
@@ -85,7 +86,7 @@ class OnlineConfig:
         require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
         if not (0.0 < self.adaptation_threshold <= 1.0):
             raise ConfigError("adaptation_threshold must be in (0, 1]")
-        if not (1.0 <= self.fixed_damping_ns_per_m <= 10_000.0):  # NaN fails too
+        if not is_damping(self.fixed_damping_ns_per_m):
             raise ConfigError(f"fixed_damping_ns_per_m={self.fixed_damping_ns_per_m!r} must be in [1, 10000] Ns/m")
         if not (1 <= self.vote_steps <= 5000):
             raise ConfigError("vote_steps must be in [1, 5000]")
@@ -141,7 +142,7 @@ class OnlinePolicyFactory:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "own", dict(self.own))  # a copy of its own: checked once, not changed behind it
-        clash = sorted(set(self.own) & {"rule", "C1", "C2", "C3"})
+        clash = sorted(set(self.own) & set(CONTROLLERS))
         if clash:
             raise ConfigError(f"own controllers may not take the names of the built-in ones: {clash}")
         bad = sorted(name for name, make in self.own.items() if not callable(make))

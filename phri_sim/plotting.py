@@ -911,11 +911,12 @@ def plot_online_metrics(
         scaled = ok.assign(_value=pd.to_numeric(ok[column], errors="coerce").astype(float) * scale)
         groups = {c: scaled.loc[scaled.controller == c, "_value"].to_numpy() for c in controllers}
         valued = [c for c in controllers if np.isfinite(groups[c]).any()]  # none for your own controller's R²
-        families = [
+        tables = [
             paired_tests(scaled, units, "controller", "_value", alpha=alpha, order=valued, pairs=family)
             for family in controller_test_families(valued)
         ]
-        tests = pd.concat([f for f in families if len(f)], ignore_index=True) if any(len(f) for f in families) else None
+        tables = [t for t in tables if len(t)]
+        tests = pd.concat(tables, ignore_index=True) if tables else None
         box_panel(
             ax,
             groups,
@@ -929,8 +930,9 @@ def plot_online_metrics(
     for k in range(len(metrics), nrow * ncol):
         axes[k // ncol, k % ncol].set_visible(False)
     own = len(controller_test_families(controllers)) > 1
-    families_note = "\nover the paper's pairs, and as a family of their own over those with your own controllers"
-    families_note = families_note if own else ""
+    families_note = (
+        "\nover the paper's pairs, and as a family of their own over those with your own controllers" if own else ""
+    )
     fig.suptitle(
         f"Per-trial metrics per controller ({len(ok)} trials; brackets: Wilcoxon paired by subject, corner, L_p, "
         f"IoD and repetition, Bonferroni{families_note}, α = {alpha:g})"

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from phri_sim._checks import require_numbers
-from phri_sim.admittance import DampingLevels
+from phri_sim.admittance import DampingLevels, is_damping
 from phri_sim.errors import ConfigError
 from phri_sim.human import Cues
 
@@ -77,7 +77,7 @@ class FixedDamping(DampingPolicy):
 
     def __post_init__(self) -> None:
         require_numbers(self)  # a string or a bool is one clear error, not a TypeError later
-        if not (1.0 <= self.damping_ns_per_m <= 10_000.0):
+        if not is_damping(self.damping_ns_per_m):
             raise ConfigError("damping_ns_per_m must be in [1, 10000] Ns/m")
 
     def reset(self, levels: DampingLevels) -> float:

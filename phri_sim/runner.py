@@ -344,6 +344,11 @@ def collect(
         return _collect_prepared(experiment, out, specs, subjects, info, options)
 
 
+def _first_trial_of_own(specs: list[TrialSpec]) -> dict[str, TrialSpec]:
+    """Each controller of the user's own (not in :data:`~phri_sim.experiments.CONTROLLERS`), with its first trial."""
+    return {s.controller: s for s in reversed(specs) if s.controller not in CONTROLLERS}
+
+
 def _own_controllers(experiment: ExperimentDef, specs: list[TrialSpec], options: CollectionOptions) -> dict:
     """The controllers of the user's own and the classes of their policies (``{"mine": "module.Class"}``, recorded in
     ``run.json``: a resume with another class under the same name is another run).
@@ -356,7 +361,7 @@ def _own_controllers(experiment: ExperimentDef, specs: list[TrialSpec], options:
 
     from phri_sim.policies import DampingPolicy
 
-    own = {s.controller: s for s in reversed(specs) if s.controller not in CONTROLLERS}
+    own = _first_trial_of_own(specs)
     if not own:
         return {}
     if options.policy_factory is None:
@@ -393,8 +398,7 @@ def _try_own_controllers(
     """Run the first :data:`_OWN_TRY_S` of one trial of each controller of your own: a policy that raises, or returns
     a damping that is not one, is refused now, not found as every one of its trials failed after the collection.
     (That half second is the Idle phase: what the policy does later is not tried.)"""
-    own = {s.controller: s for s in reversed(specs) if s.controller not in CONTROLLERS}
-    for name, spec in sorted(own.items()):
+    for name, spec in sorted(_first_trial_of_own(specs).items()):
         try:
             run_trial(spec, subjects[spec.subject], options.policy_factory(spec), max_duration_s=_OWN_TRY_S)
         except Exception as exc:  # the user's code: whatever it raises

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from phri_sim._checks import require_numbers
-from phri_sim.admittance import DampingLevels, DampingSchedule
+from phri_sim.admittance import DampingLevels, DampingSchedule, is_damping
 from phri_sim.drilling import Spindle, SpindleConfig
 from phri_sim.errors import ConfigError
 from phri_sim.ik import IKConfig, dls_joint_velocity, orientation_error
@@ -161,7 +161,7 @@ class TestbedConfig:
             raise ConfigError(f"control_period_s={self.control_period_s} must be in [0.0005, 0.02] s")
         if not (math.isfinite(self.admittance_mass_kg) and 1.0 <= self.admittance_mass_kg <= 1000.0):
             raise ConfigError(f"admittance_mass_kg={self.admittance_mass_kg} must be in [1, 1000] kg")
-        if self.initial_damping_ns_per_m is not None and not (1.0 <= self.initial_damping_ns_per_m <= 10_000.0):
+        if self.initial_damping_ns_per_m is not None and not is_damping(self.initial_damping_ns_per_m):
             raise ConfigError("initial_damping_ns_per_m must be in [1, 10000] Ns/m")
         if not (0.0 <= self.transition_s <= 5.0):
             raise ConfigError(f"transition_s={self.transition_s} must be in [0, 5] s")

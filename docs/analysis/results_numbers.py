@@ -41,10 +41,11 @@ prints, grouped by the page's sections:
   C3's scored steps after the adaptation (pooled); the first estimate of the C3 trials whose Driving was detected
   early (during the hold).
 
-Conventions taken from the code, not copied: b_high is :class:`phri_sim.admittance.DampingLevels`'s default (the
-runs use it), the oscillation's axis the default drilling direction of :class:`phri_sim.human.TaskGeometry` (each
-trial's spectrogram maximum is checked against its stored ``osc_peak``), the phase codes those of
-:class:`phri_sim.protocol.Phase`. Each completed trial's signals are read once (a few seconds for B's 72 trials).
+Conventions taken from the code, not copied: b_high is :class:`phri_sim.admittance.DampingLevels`'s default
+(``phri_sim.online_report.B_HIGH_NS_PER_M``; the runs use it), the oscillation's axis the default drilling direction of
+:class:`phri_sim.human.TaskGeometry` (each trial's spectrogram maximum is checked against its stored ``osc_peak``), the
+phase codes those of :class:`phri_sim.protocol.Phase`. Each completed trial's signals are read once (a few seconds for
+B's 72 trials).
 """
 
 from __future__ import annotations
@@ -60,19 +61,18 @@ import numpy as np
 import pandas as pd
 from scipy.stats import spearmanr
 
-from phri_sim.admittance import DampingLevels
 from phri_sim.data import Run, load_run
 from phri_sim.errors import ConfigError, PhriSimError
 from phri_sim.figures import ROLE_CONTROLLERS
 from phri_sim.human import TaskGeometry
 from phri_sim.learning.cv_report import scores_by_driving_duration
 from phri_sim.metrics import maximum_threshold, oscillation_spectrogram
-from phri_sim.online_report import total_confusion
+from phri_sim.online_report import B_HIGH_NS_PER_M, total_confusion
 from phri_sim.protocol import Phase
 from phri_sim.testbed import CONTROL_PERIOD_S
 
 IDLE, TOOL, DRIVING, CONTACT = (int(p) for p in (Phase.IDLE, Phase.TOOL_ATTACHMENT, Phase.DRIVING, Phase.CONTACT))
-B_HIGH = DampingLevels().high_ns_per_m  # the damping C2 and C3 move to in Contact [Ns/m]
+B_HIGH = B_HIGH_NS_PER_M  # the damping C2 and C3 move to in Contact [Ns/m], as the reports take it
 NORMAL = np.asarray(next(f.default for f in fields(TaskGeometry) if f.name == "normal"))  # the oscillation's axis
 LAST_QUARTER_FROM = 0.75  # lambda at which docs/results.md's "last quarter of the path" starts
 DRILLING_DEPTH_M = 0.0005  # "the steps past 0.5 mm of depth"
